@@ -1,0 +1,25 @@
+"""Where optional external data lives. Nothing here is required by the demo or core tests."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE_OBJECT = REPO_ROOT / "examples" / "gso" / "My_First_Rolling_Lion"
+
+
+def _shared_default(sub: str) -> Path | None:
+    candidate = REPO_ROOT.parent / "shared" / sub
+    return candidate if candidate.exists() else None
+
+
+def gso_root() -> Path | None:
+    """Folder of GSO-layout objects: ``$FANCY123_GSO_ROOT``, else ``../shared/gso`` beside the repo."""
+    env = os.environ.get("FANCY123_GSO_ROOT")
+    return Path(env) if env else _shared_default("gso")
+
+
+def weights_dir() -> Path | None:
+    """Folder with network weights (LPIPS ...): ``$FANCY123_WEIGHTS_DIR``, else ``../shared/weights``."""
+    env = os.environ.get("FANCY123_WEIGHTS_DIR")
+    return Path(env) if env else _shared_default("weights")

@@ -1,0 +1,25 @@
+import pytest
+
+from fancy123 import paths
+
+
+@pytest.fixture(scope="session")
+def example_object():
+    """The bundled GSO object folder (always present)."""
+    return paths.EXAMPLE_OBJECT
+
+
+@pytest.fixture(scope="session")
+def gso_root():
+    root = paths.gso_root()
+    if root is None or not root.exists():
+        pytest.skip("needs the GSO objects: set FANCY123_GSO_ROOT or place shared/gso beside the repo")
+    return root
+
+
+@pytest.fixture(scope="session")
+def weights_dir():
+    root = paths.weights_dir()
+    if root is None or not (root / "lpips_alex.pth").exists():
+        pytest.skip("needs the LPIPS weights: set FANCY123_WEIGHTS_DIR or place shared/weights beside the repo")
+    return root
