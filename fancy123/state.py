@@ -184,3 +184,9 @@ class State:
     @property
     def stages_run(self) -> list[str]:
         return [r.name for r in self.history]
+
+    def to(self, device) -> "State":
+        """The same state with every tensor on ``device`` (history snapshots stay where they are)."""
+        return replace(self, input_image=self.input_image.to(device), mesh=self.mesh.to(device),
+                       views=None if self.views is None else self.views.to(device),
+                       input_camera=None if self.input_camera is None else self.input_camera.to(device))

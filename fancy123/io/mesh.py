@@ -78,6 +78,8 @@ def _from_trimesh(tm: trimesh.Trimesh, path: Path, device) -> Mesh:
         image = getattr(visual.material, "image", None)
         if image is None and hasattr(visual.material, "baseColorTexture"):
             image = visual.material.baseColorTexture
+        if image is not None and max(image.size) <= 2:
+            image = None  # trimesh's placeholder made from Kd when the .mtl gave no map_Kd
         if image is None and path.suffix.lower() == ".obj":
             fallback = _texture_fallback(path)
             if fallback is None:

@@ -1,0 +1,1 @@
+"""Built-in backbones: ``mesh`` (a mesh made elsewhere) and ``simulated`` (evaluation)."""

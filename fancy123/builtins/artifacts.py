@@ -1,0 +1,43 @@
+"""Writes a run's files through the lifecycle hooks: each stage's mesh, the final mesh and
+``report.png``. Every file is written atomically, so a crash leaves no complete-looking mesh."""
+from __future__ import annotations
+
+import logging
+
+from ..hookspecs import hookimpl
+
+log = logging.getLogger("fancy123")
+
+
+@hookimpl
+def fancy123_after_stage(stage, index, state, record, ctx):
+    if ctx.out_dir is None or not ctx.output.get("stages", True):
+        return
+    from ..io.mesh import save_mesh
+    save_mesh(record.mesh, ctx.stage_path(stage, ".glb"))
+
+
+@hookimpl
+def fancy123_run_end(state, ctx):
+    if ctx.out_dir is None:
+        return
+    from ..io.mesh import atomic_write, save_mesh
+    path = save_mesh(state.mesh, ctx.out_dir / "mesh.glb")
+    log.info("final mesh: %s", path)
+    if ctx.output.get("report", True):
+        from ..report import make_report
+        image = make_report(state, state.history, res=int(ctx.output.get("report_res", 256)), renderer=ctx.renderer)
+        with atomic_write(ctx.out_dir / "report.png") as tmp:
+            image.save(tmp, format="PNG")
+        log.info("report: %s", ctx.out_dir / "report.png")
+
+
+@hookimpl
+def fancy123_run_start(cfg, ctx):
+    if ctx.out_dir is None:
+        return
+    from omegaconf import OmegaConf
+
+    from ..io.mesh import atomic_write
+    with atomic_write(ctx.out_dir / "config.resolved.yaml") as tmp:
+        tmp.write_text(OmegaConf.to_yaml(cfg, resolve=True))

@@ -1,0 +1,25 @@
+"""Built-in enhancers."""
+from pathlib import Path
+
+from ..hookspecs import hookimpl
+
+
+def unproject(state, cfg, ctx):
+    from ..enhancers.unproject import unproject_enhancer
+    return unproject_enhancer(state, cfg, ctx)
+
+
+def appearance(state, cfg, ctx):
+    from ..enhancers.appearance import appearance_enhancer
+    return appearance_enhancer(state, cfg, ctx)
+
+
+@hookimpl
+def fancy123_register_enhancers(register):
+    register("unproject", unproject, "direct unprojection of the MV images (ghosting baseline)")
+    register("appearance", appearance, "2D deformation of MV images, then unprojection (paper sec. 3.3)")
+
+
+@hookimpl
+def fancy123_config_dirs():
+    return [str(Path(__file__).resolve().parent.parent / "enhancers" / "conf")]

@@ -1,0 +1,148 @@
+"""The plugin manager and the registry of named components.
+
+Plugins come from three places, in this order: the built-ins (``fancy123.builtins``), the
+entry-point group ``fancy123`` (limited by ``$FANCY123_PLUGINS``, a comma list; empty = none),
+and plugins registered at run time with :func:`get_plugin_manager().register`.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any, Callable
+
+import pluggy
+
+from . import hookspecs
+
+KINDS = ("backbone", "enhancer", "renderer", "metric")
+ENTRY_POINT_GROUP = "fancy123"
+BUILTIN_MODULES = (
+    "fancy123.builtins.backbones",
+    "fancy123.builtins.enhancers",
+    "fancy123.builtins.renderers",
+    "fancy123.builtins.metrics",
+    "fancy123.builtins.artifacts",
+)
+
+
+class PluginError(RuntimeError):
+    """A plugin could not be loaded, or two plugins claim the same component name."""
+
+
+@dataclass(frozen=True)
+class Component:
+    name: str
+    kind: str
+    obj: Any
+    plugin: str
+    source: str  # "builtin" or "entry-point" or "runtime"
+    description: str = ""
+
+    def as_dict(self) -> dict[str, str]:
+        return {"name": self.name, "kind": self.kind, "plugin": self.plugin, "source": self.source,
+                "description": self.description}
+
+
+class Register:
+    """The callable handed to ``fancy123_register_*`` hooks: ``register(name, obj, description="")``."""
+
+    def __init__(self, registry: "Registry", kind: str, plugin: str, source: str):
+        self._registry, self.kind, self.plugin, self.source = registry, kind, plugin, source
+
+    def __call__(self, name: str, obj: Any, description: str = "") -> None:
+        self._registry.add(Component(name, self.kind, obj, self.plugin, self.source, description))
+
+
+class Registry:
+    def __init__(self) -> None:
+        self._items: dict[tuple[str, str], Component] = {}
+
+    def add(self, comp: Component) -> None:
+        key = (comp.kind, comp.name)
+        if key in self._items:
+            old = self._items[key]
+            raise PluginError(f"{comp.kind} {comp.name!r} from plugin {comp.plugin!r} clashes with the one "
+                              f"from plugin {old.plugin!r}; rename one of them")
+        self._items[key] = comp
+
+    def get(self, kind: str, name: str) -> Component:
+        try:
+            return self._items[(kind, name)]
+        except KeyError:
+            known = ", ".join(sorted(n for k, n in self._items if k == kind)) or "none"
+            raise PluginError(f"unknown {kind} {name!r}; registered: {known} "
+                              f"(see `fancy123 plugins`)") from None
+
+    def names(self, kind: str) -> list[str]:
+        return sorted(n for k, n in self._items if k == kind)
+
+    def all(self) -> list[Component]:
+        return sorted(self._items.values(), key=lambda c: (KINDS.index(c.kind), c.name))
+
+
+def _entry_point_plugins() -> list[tuple[str, Any]]:
+    wanted = os.environ.get("FANCY123_PLUGINS")
+    allowed = None if wanted is None else {w.strip() for w in wanted.split(",") if w.strip()}
+    out = []
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if allowed is not None and ep.name not in allowed:
+            continue
+        try:
+            out.append((ep.name, ep.load()))
+        except Exception as exc:
+            raise PluginError(f"entry point {ep.name!r} ({ep.value}) failed to load: {exc}") from exc
+    return out
+
+
+_PM: pluggy.PluginManager | None = None
+_SOURCES: dict[str, str] = {}
+
+
+def get_plugin_manager() -> pluggy.PluginManager:
+    """The process-wide plugin manager, created on first use."""
+    global _PM
+    if _PM is None:
+        pm = pluggy.PluginManager("fancy123")
+        pm.add_hookspecs(hookspecs)
+        for modname in BUILTIN_MODULES:
+            pm.register(importlib.import_module(modname), name=modname)
+            _SOURCES[modname] = "builtin"
+        for name, plugin in _entry_point_plugins():
+            if pm.has_plugin(name):
+                raise PluginError(f"entry point {name!r} is registered twice")
+            pm.register(plugin, name=name)
+            _SOURCES[name] = "entry-point"
+        _PM = pm
+    return _PM
+
+
+def reset_plugin_manager() -> None:
+    """Forget loaded plugins (tests; after installing a plugin package at run time)."""
+    global _PM
+    _PM = None
+    _SOURCES.clear()
+
+
+def build_registry(pm: pluggy.PluginManager | None = None) -> Registry:
+    """Call every plugin's ``fancy123_register_*`` hooks, recording which plugin gave what."""
+    pm = pm or get_plugin_manager()
+    reg = Registry()
+    for kind in KINDS:
+        hook = getattr(pm.hook, f"fancy123_register_{kind}s")
+        for impl in hook.get_hookimpls():
+            impl.function(register=Register(reg, kind, impl.plugin_name, _SOURCES.get(impl.plugin_name, "runtime")))
+    return reg
+
+
+def config_dirs(pm: pluggy.PluginManager | None = None) -> list[str]:
+    """Every plugin's Hydra config folders (built-ins first)."""
+    pm = pm or get_plugin_manager()
+    dirs: list[str] = []
+    for result in reversed(pm.hook.fancy123_config_dirs()):  # pluggy calls last-registered first
+        dirs.extend(str(d) for d in result)
+    return dirs
+
+
+Factory = Callable[..., Any]

@@ -1,0 +1,2 @@
+# NVIDIA nvdiffrast (CUDA); needs `pip install nvdiffrast` and a GPU.
+name: nvdiffrast

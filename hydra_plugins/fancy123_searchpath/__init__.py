@@ -1,0 +1,13 @@
+"""Hydra SearchPathPlugin: adds the config folders of every fancy123 plugin (built-in or
+installed) to Hydra's search path, so installing a plugin adds its config groups."""
+from hydra.core.config_search_path import ConfigSearchPath
+from hydra.plugins.search_path_plugin import SearchPathPlugin
+
+
+class Fancy123SearchPathPlugin(SearchPathPlugin):
+    def manipulate_search_path(self, search_path: ConfigSearchPath) -> None:
+        from fancy123.registry import config_dirs
+
+        search_path.append(provider="fancy123", path="pkg://fancy123.conf")
+        for d in config_dirs():
+            search_path.append(provider="fancy123-plugin", path=f"file://{d}")

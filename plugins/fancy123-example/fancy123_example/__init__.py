@@ -1,0 +1,50 @@
+"""An example Fancy123 plugin, laid out as a third-party package would be.
+
+It adds the enhancer ``example_sharpen`` (an unsharp mask on vertex colours over the mesh
+graph) and its Hydra config ``enhancers/example_sharpen.yaml``::
+
+    pip install -e plugins/fancy123-example
+    fancy123 enhancers=[unproject,example_sharpen] enhancers.example_sharpen.amount=0.8
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+import fancy123
+from fancy123.state import InputError, State
+
+
+def vertex_neighbour_mean(values: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Mean of each vertex's one-ring neighbours. values (V, C), faces (F, 3) int64 -> (V, C)."""
+    edges = torch.cat([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    edges = torch.cat([edges, edges.flip(1)])
+    total = torch.zeros_like(values).index_add_(0, edges[:, 0], values[edges[:, 1]])
+    count = torch.zeros(values.shape[0], 1, dtype=values.dtype, device=values.device)
+    count.index_add_(0, edges[:, 0], torch.ones_like(edges[:, :1], dtype=values.dtype))
+    return torch.where(count > 0, total / count.clamp_min(1), values)
+
+
+def sharpen(state: State, cfg, ctx) -> State:
+    """Unsharp mask: colour + amount * (colour - blurred colour), ``iterations`` blur rounds."""
+    mesh = state.mesh
+    if mesh.vertex_colors is None:
+        raise InputError("example_sharpen needs vertex colours; run an enhancer that makes them first "
+                         "(e.g. enhancers=[unproject,example_sharpen])")
+    blurred = mesh.vertex_colors
+    for _ in range(int(cfg.iterations)):
+        blurred = vertex_neighbour_mean(blurred, mesh.faces)
+    sharp = (mesh.vertex_colors + float(cfg.amount) * (mesh.vertex_colors - blurred)).clamp(0, 1)
+    state.mesh = mesh.with_(vertex_colors=sharp)
+    return state
+
+
+@fancy123.hookimpl
+def fancy123_register_enhancers(register):
+    register("example_sharpen", sharpen, "unsharp mask on vertex colours (example plugin)")
+
+
+@fancy123.hookimpl
+def fancy123_config_dirs():
+    return [str(Path(__file__).resolve().parent / "conf")]

@@ -1,0 +1,65 @@
+"""Bad input through the real CLI: non-zero exit, one error line, no traceback, no mesh."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+
+def _run(tmp_path, *overrides, verbose=False):
+    args = [sys.executable, "-m", "fancy123.cli", f"hydra.run.dir={tmp_path / 'run'}", *overrides]
+    if verbose:
+        args.append("hydra.verbose=true")
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    return subprocess.run(args, capture_output=True, text=True, timeout=300, env=env)
+
+
+@pytest.fixture()
+def image(tmp_path):
+    rgba = np.zeros((64, 64, 4), np.uint8)
+    rgba[16:48, 16:48] = 200
+    Image.fromarray(rgba).save(tmp_path / "in.png")
+    return tmp_path / "in.png"
+
+
+def _assert_clean_failure(out, tmp_path, *words):
+    assert out.returncode != 0
+    assert "Traceback" not in out.stderr + out.stdout
+    lines = [ln for ln in out.stderr.splitlines() if "error" in ln.lower()]
+    assert len(lines) >= 1 and all(w in lines[0] for w in words), out.stderr
+    assert not list((tmp_path / "run").rglob("*.glb"))
+
+
+def test_corrupt_mesh(tmp_path, image):
+    (tmp_path / "bad.obj").write_text("v 0 0 0\nv 1 0\nf 1 2 7\nthis is not obj\n")
+    out = _run(tmp_path, "backbone=mesh", f"backbone.mesh={tmp_path / 'bad.obj'}", f"input={image}",
+               "enhancers=[]")
+    _assert_clean_failure(out, tmp_path, "bad.obj")
+
+
+def test_missing_mesh(tmp_path, image):
+    out = _run(tmp_path, "backbone=mesh", f"backbone.mesh={tmp_path / 'nope.glb'}", f"input={image}", "enhancers=[]")
+    _assert_clean_failure(out, tmp_path, "nope.glb", "not found")
+
+
+def test_wrong_grid_size(tmp_path, image):
+    import trimesh
+    trimesh.creation.icosphere().export(tmp_path / "ok.obj")
+    Image.fromarray(np.full((500, 640, 3), 255, np.uint8)).save(tmp_path / "grid.png")
+    out = _run(tmp_path, "backbone=mesh", f"backbone.mesh={tmp_path / 'ok.obj'}", f"backbone.views={tmp_path / 'grid.png'}",
+               f"input={image}", "enhancers=[]")
+    _assert_clean_failure(out, tmp_path, "grid.png", "960 high")
+
+
+def test_unknown_enhancer(tmp_path):
+    out = _run(tmp_path, "enhancers=[no_such_enhancer]")
+    assert out.returncode != 0 and "no_such_enhancer" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_verbose_shows_traceback(tmp_path, image):
+    out = _run(tmp_path, "backbone=mesh", f"backbone.mesh={tmp_path / 'nope.glb'}", f"input={image}", "enhancers=[]",
+               verbose=True)
+    assert out.returncode != 0 and "Traceback" in out.stderr
