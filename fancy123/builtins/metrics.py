@@ -7,8 +7,8 @@ from ..hookspecs import hookimpl
 _METRICS = {
     "psnr": ("fancy123.metrics.image", "psnr", "image", "peak signal-to-noise ratio (dB), mean over views"),
     "ssim": ("fancy123.metrics.image", "ssim", "image", "structural similarity (kornia, window 11)"),
-    "lpips": ("fancy123.metrics.lpips", "lpips_metric", "image", "LPIPS (AlexNet), lower is better"),
-    "lpips_vgg": ("fancy123.metrics.lpips", "lpips_vgg_metric", "image", "LPIPS (VGG16), lower is better"),
+    "lpips": ("fancy123.metrics.lpips", "lpips_alex", "image", "LPIPS (AlexNet), lower is better"),
+    "lpips_vgg": ("fancy123.metrics.lpips", "lpips_vgg", "image", "LPIPS (VGG16), lower is better"),
     "cd": ("fancy123.metrics.geometry", "chamfer_distance", "geometry", "Chamfer distance in [-1, 1]"),
     "fscore": ("fancy123.metrics.geometry", "fscore", "geometry", "F-score at threshold 0.2 in [-1, 1]"),
     "fid": ("fancy123.metrics.optional", "fid", "image", "Frechet Inception distance (needs Inception weights)"),

@@ -1,0 +1,26 @@
+"""``fancy123-eval``: evaluate backbone + enhancers over a dataset (a Hydra app, multirun-able)."""
+from __future__ import annotations
+
+import sys
+
+
+def main() -> None:
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+
+    from ..cli import USER_ERRORS, _hydra_verbose, report_error
+
+    @hydra.main(config_path=None, config_name="eval_config", version_base="1.3")
+    def _run(cfg) -> None:
+        from .runner import evaluate
+        try:
+            summary = evaluate(cfg, HydraConfig.get().runtime.output_dir)
+        except USER_ERRORS as exc:
+            report_error(exc, _hydra_verbose())
+        print(f"evaluated {summary['objects']} objects -> {HydraConfig.get().runtime.output_dir}/summary.json")
+
+    _run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
