@@ -21,7 +21,13 @@ demo: $(STAMP)
 	$(VENV)/bin/fancy123 hydra.run.dir=outputs/demo
 	@echo "demo: outputs/demo/mesh.glb and outputs/demo/report.png"
 
-test: $(STAMP)
+EXAMPLE_STAMP := $(VENV)/.fancy123-example-installed
+$(EXAMPLE_STAMP): $(STAMP) plugins/fancy123-example/pyproject.toml
+	$(PY) -m pip install -q -e plugins/fancy123-example
+	touch $@
+
+# The tests install the example plugin, as a third party's user would, to test discovery.
+test: $(STAMP) $(EXAMPLE_STAMP)
 	$(PY) -m pytest -q -n 2
 
 bench: $(STAMP)
