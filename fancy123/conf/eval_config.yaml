@@ -29,6 +29,6 @@ hydra:
     dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:
     dir: multirun/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}
   job:
     chdir: false
