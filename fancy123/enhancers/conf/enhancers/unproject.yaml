@@ -1,5 +1,7 @@
 # Direct unprojection of the backbone's MV images onto the mesh (the paper's ghosting baseline).
 unproject:
+  alpha_threshold: 0.9608  # foreground if alpha > 245/255
   erode_px: 3          # erode each view's foreground mask before sampling
-  alpha_threshold: 0.96  # foreground if alpha > 245/255
-  cos_floor: 0.05      # weights cos^2 below this cosine are zero
+  min_cos: 0.05        # views more grazing than this cosine give no colour
+  cos_power: 2.0       # weight = cos ** cos_power
+  depth_tol: 0.01      # relative tolerance of the front-surface depth test
