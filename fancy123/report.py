@@ -43,7 +43,7 @@ def make_report(state: State, records: list[StageRecord], res: int = 256, render
                                             antialias=True, align_corners=False)[0].permute(1, 2, 0)
     inp_full = torch.nn.functional.interpolate(inp_t.permute(2, 0, 1)[None], size=(res, res), mode="area")[0].permute(1, 2, 0)
     inp_crop = inp_t[res // 2: res // 2 + res, res // 2: res // 2 + res]
-    columns = [("input", [inp_full.numpy(), np.ones((res, res, 3), np.float32), inp_crop.numpy()])]
+    columns = [("input image", [inp_full.numpy(), np.ones((res, res, 3), np.float32), inp_crop.numpy()])]
     for rec in records:
         columns.append((f"{rec.name} ({rec.mesh.num_faces // 1000}k f, {rec.seconds:.1f}s)",
                         _render_tiles(rec.mesh.to(state.device), cams, res, renderer)))
@@ -54,6 +54,6 @@ def make_report(state: State, records: list[StageRecord], res: int = 256, render
         draw.text((c * res + 4, 4), label, fill=(0, 0, 0))
         for r, tile in enumerate(tiles):
             canvas.paste(Image.fromarray((tile * 255 + 0.5).astype(np.uint8)), (c * res, LABEL_H + r * res))
-    for r, name in enumerate(("input view", "side view", "zoom")):
-        draw.text((4, LABEL_H + r * res + res - 14), name, fill=(90, 90, 90))
+    for r, name in enumerate(("input view", "side view (el 20, az 150)", "zoom (centre, 2x)")):
+        draw.text((4, LABEL_H + r * res + 4), name, fill=(90, 90, 90))
     return canvas
