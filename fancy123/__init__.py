@@ -1,4 +1,9 @@
 """Fancy123: plug-and-play enhancers for single-image-to-3D meshes."""
+import os
+
+# torch and numba each bring an OpenMP runtime; with the default (active) wait policy their idle
+# threads spin and starve each other on small CPUs (4-10x slower renders on 2 cores).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from .hookspecs import hookimpl, hookspec  # noqa: F401
 
 __version__ = "0.1.0"

@@ -1,0 +1,144 @@
+"""Renderer speed and correctness benchmark (CPU).
+
+    python benchmarks/renderer.py --json results/renderer.json [--object DIR] [--repeats 15]
+
+A GSO object (default: the bundled one) is subdivided to about 100k faces and rendered at
+512x512 from one view: ``raster_ms`` (``rasterize``: triangle ids + depth + barycentrics),
+``raster_ids_ms`` (the numba id search alone), ``render_ms`` (full RGBA forward incl. interpolate
+and antialias), ``backward_ms`` (loss on RGBA w.r.t. vertex positions and colours),
+``embree_ms`` (the same id image by trimesh's embreex ray caster, BVH built beforehand) and
+``id_agreement``. ``mv6_320_fwd_bwd_ms``: forward + backward at 6 InstantMesh views of 320x320
+on a ~50k-face mesh. Medians over repeats after a warm-up (numba compiled and cached).
+"""
+from __future__ import annotations
+
+import os
+
+# torch's and numba's OpenMP pools are separate libgomp copies; spinning idle threads of one
+# steal the 2 cores from the other. Passive waiting must be set before torch is imported.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+from fancy123 import paths
+from fancy123.cameras import Cameras
+from fancy123.conventions import get_convention
+from fancy123.io.mesh import load_gso_object
+from fancy123.render import _kernels, rasterize, render_rgba, texture
+from fancy123.render.reference import embree_triangle_ids, id_agreement, pixel_rays
+from fancy123.state import Mesh
+
+
+def subdivide_to(mesh: Mesh, target_faces: int) -> Mesh:
+    """Midpoint-subdivide (trimesh) until about ``target_faces``; the last round splits only
+    the largest faces. Vertex colours are sampled from the texture at the vertex UVs."""
+    v = mesh.vertices.double().numpy()
+    f = mesh.faces.numpy()
+    uv = mesh.uv.double().numpy() if mesh.uv is not None else None
+    while len(f) < target_faces:
+        need = (target_faces - len(f)) // 3
+        idx = None
+        if need < len(f):
+            area = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+            idx = np.argsort(-area)[:max(need, 1)]
+        attrs = {"uv": uv} if uv is not None else None
+        out = trimesh.remesh.subdivide(v, f, face_index=idx, vertex_attributes=attrs)
+        v, f = out[0], out[1]
+        if uv is not None:
+            uv = out[2]["uv"]
+    verts = torch.tensor(v, dtype=torch.float32)
+    faces = torch.tensor(f, dtype=torch.int64)
+    if uv is not None and mesh.texture is not None:
+        colors = texture(mesh.texture, torch.tensor(uv, dtype=torch.float32)).clamp(0, 1)
+    else:
+        colors = torch.full_like(verts, 0.7)
+    return Mesh(verts, faces, vertex_colors=colors.contiguous())
+
+
+def median_ms(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def fwd_bwd(mesh: Mesh, cams: Cameras):
+    v = mesh.vertices.clone().requires_grad_()
+    c = mesh.vertex_colors.clone().requires_grad_()
+    img = render_rgba(Mesh(v, mesh.faces, vertex_colors=c), cams)
+    img.square().mean().backward()
+
+
+def cpu_model() -> str:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", type=Path, required=True)
+    ap.add_argument("--object", type=Path, default=paths.EXAMPLE_OBJECT)
+    ap.add_argument("--faces", type=int, default=100_000)
+    ap.add_argument("--res", type=int, default=512)
+    ap.add_argument("--repeats", type=int, default=15)
+    args = ap.parse_args()
+
+    base = load_gso_object(args.object)
+    mesh = subdivide_to(base, args.faces)
+    cams = Cameras.from_orbit([20.0], [30.0], 4.0, args.res, fov_y_deg=30.0)
+    clip = cams.to_clip(mesh.vertices)
+    cnp = clip.numpy()
+    fnp = mesh.faces.to(torch.int32).numpy()
+    h = w = args.res
+
+    def ids_only():
+        return _kernels.triangle_ids(cnp, fnp, h, w)
+
+    raster_ids_ms = median_ms(ids_only, args.repeats)
+    raster_ms = median_ms(lambda: rasterize(clip, mesh.faces, args.res), args.repeats)
+    render_ms = median_ms(lambda: render_rgba(mesh, cams), args.repeats)
+    fwd_bwd_ms = median_ms(lambda: fwd_bwd(mesh, cams), args.repeats)
+
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+    caster = RayMeshIntersector(trimesh.Trimesh(mesh.vertices.double().numpy(), mesh.faces.numpy(), process=False))
+    origins, dirs = pixel_rays(cams)
+    embree_ms = median_ms(lambda: caster.intersects_first(origins[0], dirs[0]), max(3, args.repeats // 3))
+    ref = embree_triangle_ids(mesh.vertices, mesh.faces, cams)
+    agreement = id_agreement(rasterize(clip, mesh.faces, args.res).tri_id.numpy(), ref)
+
+    conv = get_convention("instantmesh")
+    mesh50 = subdivide_to(base, args.faces // 2)
+    mv = conv.mv_cameras()
+    mv_ms = median_ms(lambda: fwd_bwd(mesh50, mv), args.repeats)
+
+    result = {
+        "faces": int(mesh.num_faces), "res": args.res,
+        "raster_ms": raster_ms, "raster_ids_ms": raster_ids_ms, "render_ms": render_ms,
+        "backward_ms": fwd_bwd_ms - render_ms, "fwd_bwd_ms": fwd_bwd_ms,
+        "embree_ms": embree_ms, "speedup_vs_embree": embree_ms / raster_ms, "id_agreement": agreement,
+        "mv6_faces": int(mesh50.num_faces), "mv6_320_fwd_bwd_ms": mv_ms,
+        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "threads": torch.get_num_threads(),
+                    "torch": torch.__version__, "loadavg_1min": os.getloadavg()[0]},
+        "object": str(args.object.name),
+    }
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

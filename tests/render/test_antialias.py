@@ -1,0 +1,150 @@
+"""Silhouette antialiasing: coverage, gradients vs finite differences, caching."""
+import math
+
+import torch
+
+from fancy123.cameras import Cameras
+from fancy123.render import antialias, interpolate, rasterize, render_alpha, render_rgba
+from fancy123.render.antialias import face_neighbours
+from fancy123.state import Mesh
+
+
+def ortho_clip(xy: torch.Tensor) -> torch.Tensor:
+    """(V, 2) NDC positions -> (1, V, 4) orthographic clip coordinates at z = 0."""
+    z = torch.zeros(xy.shape[0], 1, dtype=xy.dtype)
+    return torch.cat([xy, z, torch.ones_like(z)], -1)[None]
+
+
+def aa_coverage(clip, faces, res):
+    rast = rasterize(clip, faces, res)
+    return antialias(rast.mask[..., None].to(clip.dtype), rast, clip, faces)[..., 0]
+
+
+def tri_area_px(xy, res):
+    p = (xy + 1) * res / 2
+    a, b, c = p
+    return 0.5 * abs(float((b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])))
+
+
+def test_antialiased_coverage_is_close_to_the_area():
+    xy = torch.tensor([[-0.71, -0.63], [0.77, -0.41], [-0.13, 0.69]], dtype=torch.float64)
+    faces = torch.tensor([[0, 1, 2]])
+    res = 32
+    hard = rasterize(ortho_clip(xy), faces, res).mask.sum().item()
+    soft = aa_coverage(ortho_clip(xy), faces, res).sum().item()
+    area = tri_area_px(xy, res)
+    assert abs(soft - area) / area < 0.005
+    assert abs(hard - area) > 0  # the hard mask is quantised; the soft one tracks the true area
+
+
+def test_silhouette_gradient_matches_finite_difference():
+    torch.manual_seed(1)
+    xy = torch.tensor([[-0.71, -0.63], [0.77, -0.41], [-0.13, 0.69], [0.6, 0.55]], dtype=torch.float64)
+    faces = torch.tensor([[0, 1, 2], [1, 3, 2]])
+    res = 24
+    target = torch.rand(1, res, res, dtype=torch.float64)
+
+    def loss(p):
+        return ((aa_coverage(ortho_clip(p), faces, res) - target) ** 2).sum()
+
+    p = xy.clone().requires_grad_()
+    loss(p).backward()
+    grad = p.grad
+    eps = 1e-5  # far below a pixel: no pixel centre changes side
+    fd = torch.zeros_like(xy)
+    for i in range(4):
+        for j in range(2):
+            d = torch.zeros_like(xy)
+            d[i, j] = eps
+            fd[i, j] = (loss(xy + d) - loss(xy - d)) / (2 * eps)
+    assert torch.allclose(grad, fd, rtol=1e-4, atol=1e-6)
+    assert grad.abs().sum() > 0
+
+
+def test_moving_an_edge_outward_grows_the_mask_by_its_length():
+    """d(sum of coverage)/d(shift of a vertical edge) ~ its length in pixels, sign +."""
+    res = 40
+    xy = torch.tensor([[-0.5, -0.6], [0.31, -0.6], [0.31, 0.6], [-0.5, 0.6]], dtype=torch.float64)
+    faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
+    p = xy.clone().requires_grad_()
+    aa_coverage(ortho_clip(p), faces, res).sum().backward()
+    # moving the right edge (vertices 1, 2) right by dx NDC adds dx * res / 2 * height_px pixels
+    height_px = 1.2 * res / 2
+    d_right = (p.grad[1, 0] + p.grad[2, 0]).item()
+    assert math.isclose(d_right, height_px * res / 2, rel_tol=0.05)
+    d_left = (p.grad[0, 0] + p.grad[3, 0]).item()
+    assert math.isclose(d_left, -height_px * res / 2, rel_tol=0.05)
+    # a real finite step of half a pixel agrees too
+    step = torch.zeros_like(xy)
+    step[[1, 2], 0] = 0.5 * 2 / res
+    grown = aa_coverage(ortho_clip(xy + step), faces, res).sum() - aa_coverage(ortho_clip(xy), faces, res).sum()
+    assert math.isclose(grown.item(), 0.5 * height_px, rel_tol=0.05)
+
+
+def test_interior_edges_are_not_blended():
+    """Two coplanar triangles of one quad: the shared diagonal is no silhouette."""
+    xy = torch.tensor([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]], dtype=torch.float64)
+    faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
+    clip = ortho_clip(xy)
+    rast = rasterize(clip, faces, 16)
+    col = interpolate(torch.tensor([[1.0, 0], [1, 0], [0, 1], [0, 1]], dtype=torch.float64), rast, faces)
+    col = torch.where(rast.tri_id[..., None] == 0, 1.0, 0.0).to(torch.float64).expand(-1, -1, -1, 2)
+    out = antialias(col, rast, clip, faces)
+    assert torch.equal(out, col)  # the quad's outline lies on pixel boundaries: nothing to blend either
+    nbr = face_neighbours(faces)
+    assert nbr.tolist() == [[-1, -1, 1], [0, -1, -1]]
+
+
+def test_perspective_mesh_gradients_and_cached_rerender(example_object):
+    from fancy123.io.mesh import load_gso_object
+    mesh = load_gso_object(example_object)
+    cams = Cameras.from_orbit([20.0, -10.0], [30.0, 150.0], 4.0, 64, fov_y_deg=30.0)
+    colors = torch.rand(mesh.num_vertices, 3)
+    v = mesh.vertices.clone().requires_grad_()
+    c = colors.clone().requires_grad_()
+    img = render_rgba(Mesh(v, mesh.faces, vertex_colors=c), cams)
+    assert torch.isfinite(img).all()
+    img.sum().backward()
+    assert torch.isfinite(v.grad).all() and v.grad.abs().sum() > 0
+    assert torch.isfinite(c.grad).all() and c.grad.abs().sum() > 0
+    # fixed geometry, changing colours: re-use the raster, same result as a fresh render
+    clip = cams.to_clip(mesh.vertices)
+    rast = rasterize(clip, mesh.faces, 64)
+    for k in range(2):
+        col = colors * (k + 1) / 2
+        rgb = interpolate(col, rast, mesh.faces)
+        m = rast.mask[..., None].float()
+        again = antialias(torch.cat([rgb * m + (1 - m), m], -1), rast, clip, mesh.faces)
+        fresh = render_rgba(mesh.with_(vertex_colors=col, uv=None, texture=None), cams)
+        assert torch.allclose(again, fresh, atol=1e-6)
+    alpha = render_alpha(mesh, cams)
+    assert torch.allclose(alpha, fresh[..., 3], atol=1e-6)
+    assert (alpha > 0).sum() > (alpha == 1).sum()  # some partially covered pixels
+
+
+def test_fused_cpu_kernels_match_the_torch_path(example_object, monkeypatch):
+    """The numba kernels (CPU) and the plain torch path (used on CUDA) give the same images
+    and gradients."""
+    from fancy123.io.mesh import load_gso_object
+    from fancy123.render import raster as raster_mod
+    mesh = load_gso_object(example_object)
+    cams = Cameras.from_orbit([20.0, -10.0], [30.0, 150.0], 4.0, 48, fov_y_deg=30.0)
+    cols = torch.rand(mesh.num_vertices, 3, dtype=torch.float64)
+    verts = mesh.vertices.double()
+    target = torch.rand(2, 48, 48, 4, dtype=torch.float64)
+    results = []
+    for fused in (True, False):
+        monkeypatch.setattr(raster_mod, "FUSED", fused)
+        v = verts.clone().requires_grad_()
+        c = cols.clone().requires_grad_()
+        cam64 = Cameras(cams.world_to_cam.double(), cams.projection.double(), cams.resolution, cams.kind)
+        clip = cam64.to_clip(v)
+        rast = rasterize(clip, mesh.faces, 48)
+        rgb = interpolate(c, rast, mesh.faces)
+        m = rast.mask[..., None].double()
+        img = antialias(torch.cat([rgb * m + (1 - m), m], -1), rast, clip, mesh.faces)
+        loss = ((img - target) ** 2).sum() + (rast.zndc * target[..., 0]).sum()
+        loss.backward()
+        results.append((img.detach(), v.grad, c.grad))
+    for a, b in zip(*results):
+        assert torch.allclose(a, b, rtol=1e-7, atol=1e-9)
