@@ -51,7 +51,7 @@ def run_app() -> None:
     import hydra
     from hydra.core.hydra_config import HydraConfig
 
-    @hydra.main(config_path=None, config_name="config", version_base="1.3")
+    @hydra.main(config_path="conf", config_name="config", version_base="1.3")
     def _run(cfg) -> None:
         from .pipeline import run_pipeline
         try:

@@ -4,6 +4,7 @@ defaults:
   - backbone: simulated
   - enhancers: [unproject, appearance]   # run in this order; `enhancers=[]` runs none
   - renderer: torch
+  - override hydra/help: fancy123
   - _self_
 
 input: null            # the input picture (RGBA PNG); backbones that need one read it

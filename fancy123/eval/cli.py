@@ -10,7 +10,7 @@ def main() -> None:
 
     from ..cli import USER_ERRORS, _hydra_verbose, report_error
 
-    @hydra.main(config_path=None, config_name="eval_config", version_base="1.3")
+    @hydra.main(config_path="../conf", config_name="eval_config", version_base="1.3")
     def _run(cfg) -> None:
         from .runner import evaluate
         try:

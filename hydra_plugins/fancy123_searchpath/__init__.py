@@ -8,6 +8,5 @@ class Fancy123SearchPathPlugin(SearchPathPlugin):
     def manipulate_search_path(self, search_path: ConfigSearchPath) -> None:
         from fancy123.registry import config_dirs
 
-        search_path.append(provider="fancy123", path="pkg://fancy123.conf")
         for d in config_dirs():
             search_path.append(provider="fancy123-plugin", path=f"file://{d}")
