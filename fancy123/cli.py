@@ -62,9 +62,39 @@ def run_app() -> None:
     _run()
 
 
+GROUP_KINDS = {"backbone": "backbone", "enhancers": "enhancer", "renderer": "renderer"}
+
+
+def check_component_overrides(argv: list[str]) -> str | None:
+    """An error line for ``backbone=``, ``enhancers=[...]`` or ``renderer=`` overrides naming
+    components nobody registered (Hydra's own message is a screenful), else None."""
+    wanted = []
+    for arg in argv:
+        key, sep, value = arg.lstrip("+~").partition("=")
+        if sep and key in GROUP_KINDS:
+            names = [n.strip() for n in value.replace("[", ",").replace("]", ",").split(",") if n.strip()]
+            wanted += [(GROUP_KINDS[key], n) for n in names]
+    if not wanted:
+        return None
+    from .registry import build_registry
+    registry = build_registry()
+    for kind, name in wanted:
+        if name not in registry.names(kind):
+            return (f"unknown {kind} {name!r}; registered: {', '.join(registry.names(kind))} "
+                    f"(`fancy123 plugins` lists them; install the plugin that provides it)")
+    return None
+
+
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "plugins":
         sys.exit(plugins_command(sys.argv[2:]))
+    try:
+        problem = check_component_overrides(sys.argv[1:])
+    except PluginError as exc:
+        problem = str(exc)
+    if problem:
+        print(f"fancy123: error: {problem}", file=sys.stderr)
+        sys.exit(2)
     run_app()
 
 

@@ -5,6 +5,12 @@ import sys
 
 
 def main() -> None:
+    from ..cli import check_component_overrides
+
+    problem = check_component_overrides(sys.argv[1:])
+    if problem:
+        print(f"fancy123-eval: error: {problem}", file=sys.stderr)
+        sys.exit(2)
     import hydra
     from hydra.core.hydra_config import HydraConfig
 

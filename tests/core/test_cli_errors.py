@@ -53,10 +53,14 @@ def test_wrong_grid_size(tmp_path, image):
     _assert_clean_failure(out, tmp_path, "grid.png", "960 high")
 
 
-def test_unknown_enhancer(tmp_path):
-    out = _run(tmp_path, "enhancers=[no_such_enhancer]")
-    assert out.returncode != 0 and "no_such_enhancer" in out.stderr
-    assert "Traceback" not in out.stderr
+@pytest.mark.parametrize("override,kind", [("enhancers=[unproject,no_such_thing]", "enhancer"),
+                                           ("backbone=no_such_thing", "backbone"),
+                                           ("renderer=no_such_thing", "renderer")])
+def test_unknown_component_is_one_line(tmp_path, override, kind):
+    out = _run(tmp_path, override)
+    assert out.returncode != 0 and "Traceback" not in out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"unknown {kind} 'no_such_thing'" in lines[0]
 
 
 def test_verbose_shows_traceback(tmp_path, image):
