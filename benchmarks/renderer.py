@@ -3,12 +3,16 @@
     python benchmarks/renderer.py --json results/renderer.json [--object DIR] [--repeats 15]
 
 A GSO object (default: the bundled one) is subdivided to about 100k faces and rendered at
-512x512 from one view: ``raster_ms`` (``rasterize``: triangle ids + depth + barycentrics),
+512x512 from one view: ``raster_ms`` (``rasterize``: triangle ids + depth + foreground
+compaction + the barycentrics' forward values, everything ``rasterize`` returns),
 ``raster_ids_ms`` (the numba id search alone), ``render_ms`` (full RGBA forward incl. interpolate
 and antialias), ``backward_ms`` (loss on RGBA w.r.t. vertex positions and colours),
-``embree_ms`` (the same id image by trimesh's embreex ray caster, BVH built beforehand) and
+``embree_ms`` (the same id image by trimesh's embreex ray caster, BVH built beforehand; timed
+alternately with ``raster_ms`` so the ratio is a same-load one) and
 ``id_agreement``. ``mv6_320_fwd_bwd_ms``: forward + backward at 6 InstantMesh views of 320x320
-on a ~50k-face mesh. Medians over repeats after a warm-up (numba compiled and cached).
+on a ~50k-face mesh. ``textured_24x512_ms``: a no-grad ``render_rgba`` of the bundled (textured,
+UV-mapped) object at 24 views of 512x512 in chunks of 8, as the evaluation renders. Medians over
+repeats after a warm-up (numba compiled and cached).
 """
 from __future__ import annotations
 
@@ -74,6 +78,19 @@ def median_ms(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
+def paired_median_ms(fn_a, fn_b, repeats: int) -> tuple[float, float]:
+    """Medians of two functions timed alternately (a, b, a, b, ...), so that both see the same
+    machine load: their ratio is meaningful on a shared machine even when absolute times drift."""
+    fn_a(), fn_b()
+    ta, tb = [], []
+    for _ in range(repeats):
+        for fn, out in ((fn_a, ta), (fn_b, tb)):
+            t = time.perf_counter()
+            fn()
+            out.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(ta), statistics.median(tb)
+
+
 def fwd_bwd(mesh: Mesh, cams: Cameras):
     v = mesh.vertices.clone().requires_grad_()
     c = mesh.vertex_colors.clone().requires_grad_()
@@ -109,14 +126,15 @@ def main() -> None:
         return _kernels.triangle_ids(cnp, fnp, h, w)
 
     raster_ids_ms = median_ms(ids_only, args.repeats)
-    raster_ms = median_ms(lambda: rasterize(clip, mesh.faces, args.res), args.repeats)
     render_ms = median_ms(lambda: render_rgba(mesh, cams), args.repeats)
     fwd_bwd_ms = median_ms(lambda: fwd_bwd(mesh, cams), args.repeats)
 
     from trimesh.ray.ray_pyembree import RayMeshIntersector
     caster = RayMeshIntersector(trimesh.Trimesh(mesh.vertices.double().numpy(), mesh.faces.numpy(), process=False))
     origins, dirs = pixel_rays(cams)
-    embree_ms = median_ms(lambda: caster.intersects_first(origins[0], dirs[0]), max(3, args.repeats // 3))
+    # interleaved with the rasterizer: the speed-up is a same-load ratio
+    raster_ms, embree_ms = paired_median_ms(lambda: rasterize(clip, mesh.faces, args.res),
+                                            lambda: caster.intersects_first(origins[0], dirs[0]), args.repeats)
     ref = embree_triangle_ids(mesh.vertices, mesh.faces, cams)
     agreement = id_agreement(rasterize(clip, mesh.faces, args.res).tri_id.numpy(), ref)
 
@@ -125,12 +143,23 @@ def main() -> None:
     mv = conv.mv_cameras()
     mv_ms = median_ms(lambda: fwd_bwd(mesh50, mv), args.repeats)
 
+    tex_cams = Cameras.from_orbit([20.0] * 12 + [-10.0] * 12, [30.0 * i for i in range(12)] * 2, 4.0, 512,
+                                  fov_y_deg=30.0)
+
+    def textured():
+        with torch.no_grad():
+            for i in range(0, 24, 8):
+                render_rgba(base, tex_cams[i:i + 8])
+
+    textured_ms = median_ms(textured, max(3, args.repeats // 5))
+
     result = {
         "faces": int(mesh.num_faces), "res": args.res,
         "raster_ms": raster_ms, "raster_ids_ms": raster_ids_ms, "render_ms": render_ms,
         "backward_ms": fwd_bwd_ms - render_ms, "fwd_bwd_ms": fwd_bwd_ms,
         "embree_ms": embree_ms, "speedup_vs_embree": embree_ms / raster_ms, "id_agreement": agreement,
         "mv6_faces": int(mesh50.num_faces), "mv6_320_fwd_bwd_ms": mv_ms,
+        "textured_faces": int(base.num_faces), "textured_24x512_ms": textured_ms,
         "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "threads": torch.get_num_threads(),
                     "torch": torch.__version__, "loadavg_1min": os.getloadavg()[0]},
         "object": str(args.object.name),

@@ -114,12 +114,13 @@ class BaryFunction(torch.autograd.Function):
     """(table (M, 4) clip coords, corner (P, 3) rows of table, fg_pix (P,)) -> bary (P, 3), zndc (P,)."""
 
     @staticmethod
-    def forward(ctx, table, corner, fg_pix, height, width):
-        t = table.detach().contiguous().numpy()
-        c = corner.numpy()
-        f = fg_pix.numpy()
-        bary, zndc = _bary_fwd(t, c, f, height, width)
-        bary_t, zndc_t = torch.from_numpy(bary), torch.from_numpy(zndc)
+    def forward(ctx, table, corner, fg_pix, height, width, pre=None):
+        if pre is None:
+            t = table.detach().contiguous().numpy()
+            bary, zndc = _bary_fwd(t, corner.numpy(), fg_pix.numpy(), height, width)
+            bary_t, zndc_t = torch.from_numpy(bary), torch.from_numpy(zndc)
+        else:  # forward values already computed (``_kernels.compact_bary``)
+            bary_t, zndc_t = pre
         ctx.save_for_backward(table, corner, fg_pix, bary_t, zndc_t)
         ctx.hw = (height, width)
         return bary_t, zndc_t
@@ -128,13 +129,13 @@ class BaryFunction(torch.autograd.Function):
     def backward(ctx, g_bary, g_zndc):
         table, corner, fg_pix, bary, zndc = ctx.saved_tensors
         if not ctx.needs_input_grad[0]:
-            return None, None, None, None, None
+            return None, None, None, None, None, None
         gb = torch.zeros_like(bary) if g_bary is None else g_bary.contiguous()
         gz = torch.zeros_like(zndc) if g_zndc is None else g_zndc.contiguous()
         t = table.detach().contiguous().numpy()
         g = _bary_bwd(t, corner.numpy(), fg_pix.numpy(), ctx.hw[0], ctx.hw[1], bary.numpy(), zndc.numpy(),
                       gb.to(table.dtype).numpy(), gz.to(table.dtype).numpy(), _chunks(corner.shape[0]))
-        return torch.from_numpy(g), None, None, None, None
+        return torch.from_numpy(g), None, None, None, None, None
 
 
 # ----------------------------------------------------------------------------- interpolation
@@ -321,3 +322,237 @@ def edge_search(tri_id, depth, clip, faces, sil, w_eps):
                 va_o[s] = n * num_v + faces[f, best_k]
                 vb_o[s] = n * num_v + faces[f, (best_k + 1) % 3]
     return valid, near_o, far_o, va_o, vb_o
+
+
+# ----------------------------------------------------------------------------- foreground-only interpolation
+@njit(parallel=True, cache=True)
+def _interp_fg_fwd(table, vidx, bary):
+    c_dim = table.shape[1]
+    out = np.empty((vidx.shape[0], c_dim), table.dtype)
+    for p in prange(vidx.shape[0]):
+        i0, i1, i2 = vidx[p, 0], vidx[p, 1], vidx[p, 2]
+        b0, b1, b2 = bary[p, 0], bary[p, 1], bary[p, 2]
+        for c in range(c_dim):
+            out[p, c] = b0 * table[i0, c] + b1 * table[i1, c] + b2 * table[i2, c]
+    return out
+
+
+@njit(parallel=True, cache=True)
+def _interp_fg_bwd(g_out, table, vidx, bary, n_rows, n_chunks, want_table, want_bary):
+    c_dim = g_out.shape[1]
+    p_total = vidx.shape[0]
+    acc = np.zeros((n_chunks if want_table else 0, n_rows, c_dim), g_out.dtype)
+    g_bary = np.zeros((p_total if want_bary else 0, 3), g_out.dtype)
+    step = (p_total + n_chunks - 1) // n_chunks
+    for ch in prange(n_chunks):
+        for p in range(ch * step, min(p_total, (ch + 1) * step)):
+            for k in range(3):
+                v = vidx[p, k]
+                if want_table:
+                    b = bary[p, k]
+                    for c in range(c_dim):
+                        acc[ch, v, c] += b * g_out[p, c]
+                if want_bary:
+                    s = 0.0
+                    for c in range(c_dim):
+                        s += g_out[p, c] * table[v, c]
+                    g_bary[p, k] = s
+    return acc.sum(axis=0), g_bary
+
+
+class InterpFgFunction(torch.autograd.Function):
+    """(table (M, C), vidx (P, 3) rows of table, bary (P, 3)) -> (P, C) at the foreground pixels."""
+
+    @staticmethod
+    def forward(ctx, table, vidx, bary):
+        dtype = torch.promote_types(table.dtype, bary.dtype)
+        t = table.detach().to(dtype).contiguous()
+        b = bary.detach().to(dtype).contiguous()
+        ctx.save_for_backward(t, vidx, b)
+        ctx.dtypes = (table.dtype, bary.dtype)
+        return torch.from_numpy(_interp_fg_fwd(t.numpy(), vidx.numpy(), b.numpy()))
+
+    @staticmethod
+    def backward(ctx, g_out):
+        t, vidx, b = ctx.saved_tensors
+        want_t, want_b = ctx.needs_input_grad[0], ctx.needs_input_grad[2]
+        if not (want_t or want_b):
+            return None, None, None
+        g_t, g_b = _interp_fg_bwd(g_out.to(t.dtype).contiguous().numpy(), t.numpy(), vidx.numpy(), b.numpy(),
+                                  t.shape[0], _chunks(vidx.shape[0]), want_t, want_b)
+        return (torch.from_numpy(g_t).to(ctx.dtypes[0]) if want_t else None, None,
+                torch.from_numpy(g_b).to(ctx.dtypes[1]) if want_b else None)
+
+
+# ----------------------------------------------------------------------------- antialias blend
+@njit(cache=True)
+def _aa_apply(img, near, far, t):
+    """In place: move each pair's colours toward each other by the box-filter weight of the
+    crossing fraction t (see ``antialias``). Returns the pre-blend differences (Q, C)."""
+    q_total = near.shape[0]
+    c_dim = img.shape[1]
+    delta = np.empty((q_total, c_dim), img.dtype)
+    for q in range(q_total):
+        for c in range(c_dim):
+            delta[q, c] = img[near[q], c] - img[far[q], c]
+    for q in range(q_total):
+        tq = t[q]
+        if tq >= 0.5:  # t = 0.5 (edge on the pixel boundary) belongs to the far side
+            wf = tq - 0.5
+            for c in range(c_dim):
+                img[far[q], c] += delta[q, c] * wf
+        else:
+            wn = 0.5 - tq
+            for c in range(c_dim):
+                img[near[q], c] -= delta[q, c] * wn
+    return delta
+
+
+@njit(cache=True)
+def _aa_grads(g_out, near, far, t, delta):
+    """Per pair: G (Q, C), the gradient the near pixel's input gains (the far one's loses it),
+    and g_t (Q,)."""
+    q_total = near.shape[0]
+    c_dim = g_out.shape[1]
+    big_g = np.empty((q_total, c_dim), g_out.dtype)
+    g_t = np.empty(q_total, g_out.dtype)
+    for q in range(q_total):
+        tq = t[q]
+        far_side = tq >= 0.5
+        wf = tq - 0.5 if far_side else 0.0
+        wn = 0.0 if far_side else 0.5 - tq
+        s = 0.0
+        for c in range(c_dim):
+            gf = g_out[far[q], c]
+            gn = g_out[near[q], c]
+            big_g[q, c] = gf * wf - gn * wn
+            s += delta[q, c] * (gf if far_side else gn)
+        g_t[q] = s
+    return big_g, g_t
+
+
+@njit(cache=True)
+def _scatter_pair_grads(g_img, near, far, big_g, rows):
+    """g_img[rows[near]] += G, g_img[rows[far]] -= G (rows: pixel -> row of g_img, -1 = none;
+    only the first g_img.shape[1] channels)."""
+    c_dim = g_img.shape[1]
+    for q in range(near.shape[0]):
+        a = rows[near[q]]
+        b = rows[far[q]]
+        for c in range(c_dim):
+            if a >= 0:
+                g_img[a, c] += big_g[q, c]
+            if b >= 0:
+                g_img[b, c] -= big_g[q, c]
+
+
+class AntialiasFunction(torch.autograd.Function):
+    """(color (n_pix, C) dense, t (Q,), near, far) -> antialiased (n_pix, C)."""
+
+    @staticmethod
+    def forward(ctx, color, t, near, far):
+        out = color.detach().contiguous().clone()
+        tt = t.detach().to(out.dtype).contiguous()
+        delta = _aa_apply(out.numpy(), near.numpy(), far.numpy(), tt.numpy())
+        ctx.save_for_backward(near, far, tt, torch.from_numpy(delta))
+        ctx.t_dtype = t.dtype
+        return out
+
+    @staticmethod
+    def backward(ctx, g_out):
+        near, far, tt, delta = ctx.saved_tensors
+        g = g_out.to(delta.dtype).contiguous()
+        big_g, g_t = _aa_grads(g.numpy(), near.numpy(), far.numpy(), tt.numpy(), delta.numpy())
+        g_color = None
+        if ctx.needs_input_grad[0]:
+            g_color = g.clone()
+            rows = np.arange(g_color.shape[0], dtype=np.int64)
+            _scatter_pair_grads(g_color.numpy(), near.numpy(), far.numpy(), big_g, rows)
+        g_tt = torch.from_numpy(g_t).to(ctx.t_dtype) if ctx.needs_input_grad[1] else None
+        return g_color, g_tt, None, None
+
+
+@njit(parallel=True, cache=True)
+def _composite_fwd(fg_col, fg_pix, n_pix, bg):
+    """Dense (n_pix, C + 1): (bg, 0) on background, (colour, 1) on the foreground pixels."""
+    c_dim = fg_col.shape[1]
+    out = np.empty((n_pix, c_dim + 1), fg_col.dtype)
+    for i in prange(n_pix):
+        for c in range(c_dim):
+            out[i, c] = bg[c]
+        out[i, c_dim] = 0.0
+    for p in prange(fg_pix.shape[0]):
+        q = fg_pix[p]
+        for c in range(c_dim):
+            out[q, c] = fg_col[p, c]
+        out[q, c_dim] = 1.0
+    return out
+
+
+@njit(parallel=True, cache=True)
+def _gather_rows(g, idx, c_dim):
+    out = np.empty((idx.shape[0], c_dim), g.dtype)
+    for p in prange(idx.shape[0]):
+        for c in range(c_dim):
+            out[p, c] = g[idx[p], c]
+    return out
+
+
+class CompositeAAFunction(torch.autograd.Function):
+    """Foreground colours (P, C) -> RGBA-like (n_pix, C + 1): colours with alpha 1 on the
+    foreground over (bg, 0), then (when near/far are given) the antialias blend with crossing
+    fractions t (Q,). One dense image is written and read; gradients go to the foreground
+    colours and t."""
+
+    @staticmethod
+    def forward(ctx, fg_col, t, fg_pix, n_pix, bg, near, far, pix_row):
+        col = fg_col.detach().contiguous()
+        out = _composite_fwd(col.numpy(), fg_pix.numpy(), n_pix, bg.to(col.dtype).numpy())
+        tt = t.detach().to(col.dtype).contiguous()
+        delta = _aa_apply(out, near.numpy(), far.numpy(), tt.numpy())
+        ctx.save_for_backward(fg_pix, near, far, tt, torch.from_numpy(delta), pix_row)
+        ctx.dtypes = (fg_col.dtype, t.dtype)
+        ctx.c_dim = col.shape[1]
+        return torch.from_numpy(out)
+
+    @staticmethod
+    def backward(ctx, g_out):
+        fg_pix, near, far, tt, delta, pix_row = ctx.saved_tensors
+        g = g_out.to(delta.dtype).contiguous().numpy()
+        big_g, g_t = _aa_grads(g, near.numpy(), far.numpy(), tt.numpy(), delta.numpy())
+        g_col = None
+        if ctx.needs_input_grad[0]:
+            g_fg = _gather_rows(g, fg_pix.numpy(), ctx.c_dim)
+            _scatter_pair_grads(g_fg, near.numpy(), far.numpy(), big_g, pix_row.numpy())
+            g_col = torch.from_numpy(g_fg).to(ctx.dtypes[0])
+        g_tt = torch.from_numpy(g_t).to(ctx.dtypes[1]) if ctx.needs_input_grad[1] else None
+        return g_col, g_tt, None, None, None, None, None, None
+
+
+# ----------------------------------------------------------------------------- texture (no gradient)
+@njit(parallel=True, cache=True)
+def texture_bilinear(tex, uv, wrap):
+    """Bilinear lookup of tex (Ht, Wt, C) at uv (P, 2) (``ops.texture``'s convention), forward
+    only: used where no gradient is needed."""
+    ht, wt, c_dim = tex.shape
+    out = np.empty((uv.shape[0], c_dim), tex.dtype)
+    for p in prange(uv.shape[0]):
+        x = uv[p, 0] * wt - 0.5
+        y = (1.0 - uv[p, 1]) * ht - 0.5
+        x0f = np.floor(x)
+        y0f = np.floor(y)
+        fx = x - x0f
+        fy = y - y0f
+        x0 = np.int64(x0f)
+        y0 = np.int64(y0f)
+        if wrap:
+            xa, xb = x0 % wt, (x0 + 1) % wt
+            ya, yb = y0 % ht, (y0 + 1) % ht
+        else:
+            xa, xb = min(max(x0, 0), wt - 1), min(max(x0 + 1, 0), wt - 1)
+            ya, yb = min(max(y0, 0), ht - 1), min(max(y0 + 1, 0), ht - 1)
+        for c in range(c_dim):
+            top = tex[ya, xa, c] * (1 - fx) + tex[ya, xb, c] * fx
+            bottom = tex[yb, xa, c] * (1 - fx) + tex[yb, xb, c] * fx
+            out[p, c] = top * (1 - fy) + bottom * fy
+    return out

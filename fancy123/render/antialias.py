@@ -127,7 +127,7 @@ def _find_edge_crossings_cpu(rast: Raster, faces: torch.Tensor) -> EdgeCrossings
     clip = rast._clip.contiguous().numpy()
     f_np = faces.to(torch.int64).cpu().numpy()
     sil = silhouette_masks(clip, f_np, nbr)
-    valid, near, far, va, vb = edge_search(rast.tri_id.to(torch.int32).numpy(), rast._depth.numpy(),
+    valid, near, far, va, vb = edge_search(rast.tri_id.numpy(), rast._depth.numpy(),
                                            clip, f_np, sil, _W_EPS)
     slots = np.flatnonzero(valid)
     near_t = torch.from_numpy(near[slots])
@@ -244,12 +244,14 @@ def antialias(color: torch.Tensor, rast: Raster, clip: torch.Tensor, faces: torc
     if clip.shape[:2] != (n, rast.num_vertices):
         raise ValueError(f"clip {tuple(clip.shape)} does not match the raster ({n} views, "
                          f"{rast.num_vertices} vertices)")
-    c = rast.aa_cache
-    if c is None or c[0] is not faces or c[1] != faces._version:
-        rast.aa_cache = c = (faces, faces._version, find_edge_crossings(rast, faces))
-    ec: EdgeCrossings = c[2]
+    ec = edge_crossings(rast, faces)
+    from . import raster as _raster
     flat = color.reshape(n * h * w, color.shape[-1])
-    t = crossing_fraction(ec, clip, (h, w)).to(color.dtype)[:, None]
+    t = crossing_fraction(ec, clip, (h, w)).to(color.dtype)
+    if color.device.type == "cpu" and _raster.FUSED:
+        from ._fused import AntialiasFunction
+        return AntialiasFunction.apply(flat, t, ec.near, ec.far).view_as(color)
+    t = t[:, None]
     c_near = flat[ec.near]
     c_far = flat[ec.far]
     delta = c_near - c_far
@@ -261,3 +263,11 @@ def antialias(color: torch.Tensor, rast: Raster, clip: torch.Tensor, faces: torc
     # one scatter-add (one copy of the image) for both sides of every pair
     out = flat.index_add(0, torch.cat([ec.far, ec.near]), torch.cat([delta * w_far, -delta * w_near]))
     return out.view_as(color)
+
+
+def edge_crossings(rast: Raster, faces: torch.Tensor) -> EdgeCrossings:
+    """The (cached) edge search of ``rast`` for ``faces``, as ``antialias`` uses it."""
+    c = rast.aa_cache
+    if c is None or c[0] is not faces or c[1] != faces._version:
+        rast.aa_cache = c = (faces, faces._version, find_edge_crossings(rast, faces))
+    return c[2]

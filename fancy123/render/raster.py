@@ -106,6 +106,17 @@ class Raster:
         self._bary_dense: torch.Tensor | None = None
         self._zndc_dense: torch.Tensor | None = None
         self.aa_cache = None         # filled by antialias
+        self._pix_row: torch.Tensor | None = None
+
+    @property
+    def pix_row(self) -> torch.Tensor:
+        """(N*H*W,) int64: each pixel's row in the sparse foreground form, -1 on background."""
+        if self._pix_row is None:
+            n, (h, w) = self.num_views, self.resolution
+            pr = torch.full((n * h * w,), -1, dtype=torch.int64, device=self._fg_pix.device)
+            pr[self._fg_pix] = torch.arange(self._fg_pix.shape[0], device=pr.device)
+            self._pix_row = pr
+        return self._pix_row
 
     @property
     def mask(self) -> torch.Tensor:
@@ -166,23 +177,34 @@ def rasterize(clip: torch.Tensor, faces: torch.Tensor, resolution: int | tuple[i
     cnp = clip.detach().to("cpu", torch.float32).contiguous().numpy()
     fnp = faces.to("cpu", torch.int32).contiguous().numpy()
     n_faces = fnp.shape[0]
-    if n_faces == 0 or n == 0:
-        ids = np.full((n, h, w), -1, np.int32)
-        depth = np.full((n, h, w), np.inf, np.float32)
-    else:
-        ids, depth = _kernels.triangle_ids(cnp, fnp, h, w, BAND_ROWS)
-    tri_id = torch.from_numpy(ids).to(device=device, dtype=torch.int64)
-    depth_t = torch.from_numpy(depth).to(device)
-    flat_np = ids.reshape(-1)
-    fg_pix_np = np.flatnonzero(flat_np >= 0)
-    fg_pix = torch.from_numpy(fg_pix_np).to(device)
-    fg_face = torch.from_numpy(flat_np[fg_pix_np].astype(np.int64)).to(device)
-    fg_view = fg_pix // (h * w)
-    corner = faces[fg_face] + (fg_view * v)[:, None]                 # (P, 3) rows of clip.view(N*V, 4)
+    fused = device.type == "cpu" and FUSED
     table = clip.reshape(n * v, 4)
-    if device.type == "cpu" and FUSED:
-        bary, zndc = BaryFunction.apply(table, corner, fg_pix, h, w)
+    if n_faces == 0 or n == 0:
+        ids = np.full((n, h, w), -1, np.int64)
+        depth = np.full((n, h, w), np.inf, np.float32)
+        fg_pix_np = np.zeros(0, np.int64)
+        fg_face_np = np.zeros(0, np.int64)
+        corner_np = np.zeros((0, 3), np.int64)
+        pre = None
+        if fused:
+            pre = (torch.zeros(0, 3, dtype=clip.dtype), torch.zeros(0, dtype=clip.dtype))
+    else:
+        ids, depth, fg_count, order = _kernels.triangle_ids_full(cnp, fnp, h, w, BAND_ROWS)
+        # foreground compaction, and on CPU the barycentrics' forward values, in one pass
+        tnp = table.detach().contiguous().numpy() if fused else cnp.reshape(n * v, 4)
+        fg_pix_np, fg_face_np, corner_np, b_np, z_np = _kernels.compact_bary(
+            ids, fg_count, fnp, v, tnp, BAND_ROWS, order, fused)
+        pre = (torch.from_numpy(b_np), torch.from_numpy(z_np)) if fused else None
+    tri_id = torch.from_numpy(ids).to(device)
+    depth_t = torch.from_numpy(depth).to(device)
+    fg_pix = torch.from_numpy(fg_pix_np).to(device)
+    fg_face = torch.from_numpy(fg_face_np).to(device)
+    corner = torch.from_numpy(corner_np).to(device)                  # (P, 3) rows of clip.view(N*V, 4)
+    if fused:
+        bary, zndc = BaryFunction.apply(table, corner, fg_pix, h, w, pre)
     else:
         px, py = pixel_ndc(fg_pix, h, w, clip.dtype)
         bary, zndc = perspective_barycentrics(table[corner.reshape(-1)].view(-1, 3, 4), px, py)
-    return Raster(tri_id, depth_t, fg_pix, fg_face, bary, zndc, faces, clip)
+    r = Raster(tri_id, depth_t, fg_pix, fg_face, bary, zndc, faces, clip)
+    r._corner = corner
+    return r

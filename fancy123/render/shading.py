@@ -44,6 +44,8 @@ def render_rgba(mesh: Mesh, cameras: Cameras, background: Sequence[float] = (1.0
     vertex colours and texture."""
     r, clip, rast = _raster(mesh, cameras, renderer)
     dtype = clip.dtype
+    if _fused(r, clip):
+        return _render_rgba_fused(mesh, clip, rast, background, antialias)
     bg = torch.as_tensor(background, dtype=dtype, device=clip.device)
     bg4 = torch.cat([bg, bg.new_zeros(1)])
     empty = (~rast.mask)[..., None].to(dtype)
@@ -57,6 +59,53 @@ def render_rgba(mesh: Mesh, cameras: Cameras, background: Sequence[float] = (1.0
         mask = 1 - empty
         img = torch.cat([rgb * mask, mask], -1) + empty * bg4
     return r.antialias(img, rast, clip, mesh.faces) if antialias else img
+
+
+def _fused(r, clip: torch.Tensor) -> bool:
+    """Whether the default renderer's fused CPU kernels can render this (same results as the
+    four-op composition; tests check it)."""
+    from . import raster as _raster
+    from .torch_backend import TorchRenderer
+    return type(r) is TorchRenderer and clip.device.type == "cpu" and _raster.FUSED
+
+
+def _shade_fg(mesh: Mesh, rast, dtype) -> torch.Tensor:
+    """Surface colour at the foreground pixels only (P, 3), as :func:`shade_colors`."""
+    from ._fused import InterpFgFunction
+    if mesh.vertex_colors is not None:
+        return InterpFgFunction.apply(mesh.vertex_colors.to(dtype), rast.corner_index(mesh.faces), rast._fg_bary)
+    if mesh.uv is not None and mesh.texture is not None:
+        from .ops import texture
+        uv = InterpFgFunction.apply(mesh.uv, rast.corner_index(mesh.faces), rast._fg_bary)
+        if torch.is_grad_enabled() and (uv.requires_grad or mesh.texture.requires_grad):
+            return texture(mesh.texture, uv).to(dtype)
+        from ._fused import texture_bilinear
+        tex = mesh.texture.detach().contiguous()
+        return torch.from_numpy(texture_bilinear(tex.numpy(), uv.detach().to(tex.dtype).contiguous().numpy(),
+                                                 True)).to(dtype)
+    return torch.full((rast._fg_pix.shape[0], 3), UNTEXTURED_GREY, dtype=dtype)
+
+
+def _render_rgba_fused(mesh: Mesh, clip: torch.Tensor, rast, background, antialias: bool) -> torch.Tensor:
+    """render_rgba on CPU tensors: shading on the foreground pixels only, then compositing
+    and the antialias blend in one numba pass over the image (and one back)."""
+    from ._fused import CompositeAAFunction
+    from .antialias import crossing_fraction, edge_crossings
+    dtype = clip.dtype
+    n, (h, w) = rast.num_views, rast.resolution
+    if mesh.faces.numel() and int(mesh.faces.max()) >= mesh.num_vertices:
+        raise ValueError(f"faces index vertex {int(mesh.faces.max())} but the mesh has {mesh.num_vertices} vertices")
+    fg = _shade_fg(mesh, rast, dtype)
+    bg = torch.as_tensor(background, dtype=dtype)
+    if antialias:
+        ec = edge_crossings(rast, mesh.faces)
+        t = crossing_fraction(ec, clip, (h, w)).to(dtype)
+        near, far = ec.near, ec.far
+    else:
+        t = torch.zeros(0, dtype=dtype)
+        near = far = torch.zeros(0, dtype=torch.int64)
+    out = CompositeAAFunction.apply(fg, t, rast._fg_pix, n * h * w, bg, near, far, rast.pix_row)
+    return out.view(n, h, w, 4)
 
 
 def render_alpha(mesh: Mesh, cameras: Cameras, antialias: bool = True, renderer=None) -> torch.Tensor:

@@ -148,3 +148,32 @@ def test_fused_cpu_kernels_match_the_torch_path(example_object, monkeypatch):
         results.append((img.detach(), v.grad, c.grad))
     for a, b in zip(*results):
         assert torch.allclose(a, b, rtol=1e-7, atol=1e-9)
+
+
+def test_fused_render_rgba_matches_the_four_op_composition(example_object, monkeypatch):
+    """render_rgba's fused CPU path (foreground-only shading, numba composite + blend) gives the
+    same images and gradients as rasterize/interpolate/texture/antialias composed."""
+    from fancy123.io.mesh import load_gso_object
+    from fancy123.render import shading
+    mesh = load_gso_object(example_object)
+    cams = Cameras.from_orbit([20.0, -10.0], [30.0, 150.0], 4.0, 40, fov_y_deg=30.0)
+    cam64 = Cameras(cams.world_to_cam.double(), cams.projection.double(), cams.resolution, cams.kind)
+    torch.manual_seed(0)
+    target = torch.rand(2, 40, 40, 4, dtype=torch.float64)
+    kinds = {"colours": dict(vertex_colors=torch.rand(mesh.num_vertices, 3, dtype=torch.float64), uv=None, texture=None),
+             "texture": dict(vertex_colors=None), "grey": dict(vertex_colors=None, uv=None, texture=None)}
+    for name, kw in kinds.items():
+        results = []
+        for fused in (True, False):
+            monkeypatch.setattr(shading, "_fused", lambda r, clip, f=fused: f)
+            v = mesh.vertices.double().clone().requires_grad_()
+            m = mesh.with_(vertices=v, **kw)
+            m = m.with_(**{k: getattr(m, k).double().clone().requires_grad_()
+                           for k in ("vertex_colors", "texture") if getattr(m, k) is not None})
+            leaves = [v] + [x for x in (m.vertex_colors, m.texture) if x is not None]
+            img = render_rgba(m, cam64, background=(0.2, 0.5, 1.0))
+            ((img - target) ** 2).sum().backward()
+            results.append([img.detach()] + [x.grad for x in leaves])
+        assert len(results[0]) == (2 if name == "grey" else 3)
+        for a, b in zip(*results):
+            assert torch.allclose(a, b, rtol=1e-7, atol=1e-9), name

@@ -183,3 +183,13 @@ def test_render_rgba_vertex_colours_and_background():
     assert torch.allclose(img[0, 0, 0], torch.tensor([0.0, 0, 1, 0]))
     # the quad spans [-0.5, 0.5]: pixels 4..11 in each direction
     assert int(img[0, ..., 3].sum()) == 64
+
+
+def test_numba_texture_lookup_matches_texture():
+    from fancy123.render._fused import texture_bilinear
+    torch.manual_seed(0)
+    tex = torch.rand(5, 7, 3, dtype=torch.float64)
+    uv = torch.rand(200, 2, dtype=torch.float64) * 1.4 - 0.2
+    for boundary in ("wrap", "clamp"):
+        got = torch.from_numpy(texture_bilinear(tex.numpy(), uv.numpy(), boundary == "wrap"))
+        assert torch.allclose(got, texture(tex, uv, boundary), atol=1e-12)
