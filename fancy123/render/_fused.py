@@ -13,6 +13,8 @@ import numpy as np
 import torch
 from numba import njit, prange
 
+from ._kernels import bary_at
+
 
 def _chunks(p: int) -> int:
     return max(1, min(numba.get_num_threads(), p // 4096 + 1))
@@ -25,30 +27,9 @@ def _bary_fwd(table, corner, fg_pix, height, width):
     bary = np.empty((p_total, 3), table.dtype)
     zndc = np.empty(p_total, table.dtype)
     for p in prange(p_total):
-        pix = fg_pix[p]
-        col = pix % width
-        row = (pix // width) % height
-        px = (2.0 * col + 1.0) / width - 1.0
-        py = 1.0 - (2.0 * row + 1.0) / height
-        i0, i1, i2 = corner[p, 0], corner[p, 1], corner[p, 2]
-        a0 = table[i0, 0] - px * table[i0, 3]
-        a1 = table[i1, 0] - px * table[i1, 3]
-        a2 = table[i2, 0] - px * table[i2, 3]
-        d0 = table[i0, 1] - py * table[i0, 3]
-        d1 = table[i1, 1] - py * table[i1, 3]
-        d2 = table[i2, 1] - py * table[i2, 3]
-        u0 = a1 * d2 - a2 * d1
-        u1 = a2 * d0 - a0 * d2
-        u2 = a0 * d1 - a1 * d0
-        s = u0 + u1 + u2
-        if abs(s) > 1e-30:
-            b0, b1, b2 = u0 / s, u1 / s, u2 / s
-        else:
-            b0 = b1 = b2 = 1.0 / 3.0
+        b0, b1, b2, zn = bary_at(table, corner[p, 0], corner[p, 1], corner[p, 2], fg_pix[p], height, width)
         bary[p, 0], bary[p, 1], bary[p, 2] = b0, b1, b2
-        z = b0 * table[i0, 2] + b1 * table[i1, 2] + b2 * table[i2, 2]
-        w = b0 * table[i0, 3] + b1 * table[i1, 3] + b2 * table[i2, 3]
-        zndc[p] = z / w if abs(w) > 1e-12 else 1.0
+        zndc[p] = zn
     return bary, zndc
 
 
