@@ -156,6 +156,18 @@ class Cameras:
         res = (resolution, resolution) if isinstance(resolution, int) else tuple(resolution)
         return replace(self, resolution=res)
 
+    def intrinsics(self) -> torch.Tensor:
+        """Pixel intrinsics (N, 3, 3) ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` (rows down,
+        pixel centres at +0.5). For orthographic cameras fx, fy are pixels per world unit."""
+        h, w = self.resolution
+        k = torch.zeros(len(self), 3, 3, dtype=self.projection.dtype, device=self.device)
+        k[:, 0, 0] = self.projection[:, 0, 0] * w / 2
+        k[:, 1, 1] = self.projection[:, 1, 1] * h / 2
+        k[:, 0, 2] = w / 2
+        k[:, 1, 2] = h / 2
+        k[:, 2, 2] = 1
+        return k
+
     @property
     def full_matrix(self) -> torch.Tensor:
         """projection @ world_to_cam, (N, 4, 4)."""
