@@ -158,12 +158,33 @@ def write_outputs(run_dir: Path, rows: list[dict], summary: dict, row_images: li
         tmp.write_text(json.dumps(summary, indent=2))
     with atomic_write(run_dir / "summary.md") as tmp:
         tmp.write_text(summary_markdown(summary))
-    images = [np.asarray(Image.open(p)) for p in row_images if p.exists()]
-    if images:
-        width = max(i.shape[1] for i in images)
-        images = [np.pad(i, ((0, 0), (0, width - i.shape[1]), (0, 0)), constant_values=255) for i in images]
+    stages = list(dict.fromkeys(r["stage"] for r in rows))
+    labels = ["input", "GT el0 az0", "GT el15 az135"] + [f"{s} {v}" for s in stages for v in ("el0 az0", "el15 az135")]
+    grid = grid_image([p for p in row_images if p.exists()], labels)
+    if grid is not None:
         with atomic_write(run_dir / "grid.png") as tmp:
-            Image.fromarray(np.concatenate(images, 0)).save(tmp, format="PNG")
+            grid.save(tmp, format="PNG")
+
+
+def grid_image(row_images: list[Path], labels: list[str]) -> Image.Image | None:
+    """Stack per-object rows under a header of column labels; each row is named by its object."""
+    from PIL import ImageDraw
+
+    if not row_images:
+        return None
+    rows = [np.asarray(Image.open(p).convert("RGB")) for p in row_images]
+    width = max(TILE * len(labels), max(r.shape[1] for r in rows))
+    header = 16
+    canvas = Image.new("RGB", (width, header + sum(r.shape[0] for r in rows)), "white")
+    draw = ImageDraw.Draw(canvas)
+    for i, label in enumerate(labels):
+        draw.text((i * TILE + 3, 3), label, fill=(0, 0, 0))
+    y = header
+    for path, r in zip(row_images, rows):
+        canvas.paste(Image.fromarray(r), (0, y))
+        draw.text((3, y + 2), path.parent.name[:20], fill=(60, 60, 60))
+        y += r.shape[0]
+    return canvas
 
 
 def summary_markdown(summary: dict) -> str:
