@@ -196,3 +196,20 @@ def test_alpha_test_erodes_the_mask(scene):
         right_col = torch.floor(px[..., 0] - 0.5) + 1  # right column of the footprint
         assert not fg[right_col > w // 2 - 1 - r].any()
         assert fg[(right_col <= w // 2 - 1 - r) & (px[..., 0] > 1)].all()
+
+
+def test_unseen_vertices_keep_backbone_colours_or_propagate(scene):
+    mesh, cams, images, _ = scene
+    base = torch.full_like(mesh.vertices, 0.123)
+    state = State(input_image=images[0], mesh=mesh.with_(vertex_colors=base), convention="instantmesh",
+                  views=Views(images, cams))
+    plan = UnprojectionPlan.build(mesh, cams, erode_px=ERODE)
+    unseen = plan.coverage(images) == 0
+    assert unseen.any() and (~unseen).any()
+    kept = unproject_enhancer(state, OmegaConf.create({"erode_px": ERODE, "keep_unseen": True}), StageContext())
+    assert torch.allclose(kept.mesh.vertex_colors[unseen], base[unseen])
+    state.mesh = mesh.with_(vertex_colors=base)
+    spread = unproject_enhancer(state, OmegaConf.create({"erode_px": ERODE, "keep_unseen": False}), StageContext())
+    assert not torch.allclose(spread.mesh.vertex_colors[unseen], base[unseen])
+    seen = ~unseen
+    assert torch.allclose(kept.mesh.vertex_colors[seen], spread.mesh.vertex_colors[seen], atol=1e-5)

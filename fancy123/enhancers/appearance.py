@@ -77,6 +77,7 @@ DEFAULTS: dict[str, Any] = {
     "levels": 1,              # > 1: coarse-to-fine sum of grids G/2^l (same G-grid smoothness)
     "band_px": 16,            # alpha term on pixels this close (full-res px) to a silhouette
     "save_views": True,
+    "keep_unseen": True,      # vertices no view colours keep the backbone's colour (else propagate)
 }
 
 
@@ -457,9 +458,11 @@ def enhance_appearance(mesh: Mesh, views: Views, params: dict[str, Any] | None =
     p = {**DEFAULTS, **(params or {})}
     views = views.to(mesh.device)
     result = optimize_fields(mesh, views, p, renderer, progress=progress)
+    keep = bool(p["keep_unseen"]) and mesh.vertex_colors is not None
     with torch.no_grad():
-        plan = UnprojectionPlan.build(mesh, views.cameras, renderer, **_plan_params(p, int(p["erode_px"])))
-        colors = plan.colors(result.warped).clamp(0, 1)
+        plan = UnprojectionPlan.build(mesh, views.cameras, renderer,
+                                      **{**_plan_params(p, int(p["erode_px"])), "mode": "overwrite" if keep else "blend"})
+        colors = plan.colors(result.warped, mesh.vertex_colors if keep else None).clamp(0, 1)
         disagreement = plan.disagreement(result.warped)
     return mesh.with_(vertex_colors=colors), result, disagreement
 

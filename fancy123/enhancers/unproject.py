@@ -13,6 +13,8 @@ Config (``enhancers.unproject``), defaults in ``DEFAULTS``:
     min_cos: 0.05, views more grazing than this give no colour.
     cos_power: 2.0, weight = cos ** cos_power.
     depth_tol: 0.01, relative tolerance of the front-surface depth test.
+    keep_unseen: true, vertices no view colours keep the backbone's colour (true) or get
+        colours propagated from coloured neighbours (false, the paper's P).
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from ..state import InputError, State
 from ..unproject import DEFAULTS as UNPROJECT_DEFAULTS
 from ..unproject import UnprojectionPlan
 
-DEFAULTS = {k: v for k, v in UNPROJECT_DEFAULTS.items() if k != "mode"}
+DEFAULTS = {**{k: v for k, v in UNPROJECT_DEFAULTS.items() if k != "mode"}, "keep_unseen": True}
 
 
 def unproject_enhancer(state: State, cfg, ctx: StageContext) -> State:
@@ -32,9 +34,12 @@ def unproject_enhancer(state: State, cfg, ctx: StageContext) -> State:
     params = {k: (cfg.get(k, v) if cfg is not None else v) for k, v in DEFAULTS.items()}
     mesh = state.mesh
     views = state.views
-    plan = UnprojectionPlan.build(mesh, views.cameras.to(mesh.device), ctx.renderer, mode="blend", **params)
+    # keep_unseen: vertices no view colours keep the backbone's colour instead of propagated ones.
+    keep = bool(params.pop("keep_unseen")) and mesh.vertex_colors is not None
+    plan = UnprojectionPlan.build(mesh, views.cameras.to(mesh.device), ctx.renderer,
+                                  mode="overwrite" if keep else "blend", **params)
     images = views.images.to(mesh.device)
-    colors = plan.colors(images).detach().clamp(0, 1)
+    colors = plan.colors(images, mesh.vertex_colors if keep else None).detach().clamp(0, 1)
     disagreement = plan.disagreement(images)
     seen = float((plan.coverage(images) > 0).float().mean())
     log.info("unproject: %d vertices, %.1f%% seen by a view, mv_disagreement %.4f",

@@ -27,3 +27,7 @@ appearance:
   cos_power: 2.0
   depth_tol: 0.01
   save_views: true     # write the warped views as <stage>_views.png
+  # Deviation from the paper's P (which propagates neighbours' colours to vertices no view sees):
+  # an LRM mesh already has colours there, a better guess than propagation (meshes without
+  # colours still propagate). +0.3-0.5 dB 24-view PSNR on 4 GSO objects for both enhancers.
+  keep_unseen: true

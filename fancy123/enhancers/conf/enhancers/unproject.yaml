@@ -5,3 +5,7 @@ unproject:
   min_cos: 0.05        # views more grazing than this cosine give no colour
   cos_power: 2.0       # weight = cos ** cos_power
   depth_tol: 0.01      # relative tolerance of the front-surface depth test
+  # Deviation from the paper's P (which propagates neighbours' colours to vertices no view sees):
+  # an LRM mesh already has colours there, a better guess than propagation (meshes without
+  # colours still propagate). +0.3-0.5 dB 24-view PSNR on 4 GSO objects for both enhancers.
+  keep_unseen: true
