@@ -49,6 +49,10 @@ def make_context(cfg: DictConfig, out_dir: Path | None, registry: Registry) -> S
     renderer_name = (cfg.get("renderer") or {}).get("name", "torch")
     renderer = registry.get("renderer", renderer_name).obj(cfg.get("renderer"))
     output = OmegaConf.to_container(cfg.get("output") or {}, resolve=True)
+    # Files the run reads; artifact writers refuse to replace them (inputs are never modified).
+    bb = cfg.get("backbone") or {}
+    output["inputs"] = [str(Path(p).resolve()) for p in (cfg.get("input"), bb.get("mesh"), bb.get("views"))
+                        if isinstance(p, str) and p]
     return StageContext(device=resolve_device(cfg.get("device", "auto")), renderer=renderer,
                         out_dir=Path(out_dir) if out_dir else None, progress=bool(cfg.get("progress", True)),
                         output=output)

@@ -9,12 +9,20 @@ from ..hookspecs import hookimpl
 log = logging.getLogger("fancy123")
 
 
+def _not_an_input(path, ctx):
+    """``path``, unless it is one of the run's input files (then an InputError)."""
+    from ..state import InputError
+    if str(path.resolve()) in ctx.output.get("inputs", ()):
+        raise InputError(f"{path}: refusing to overwrite an input file; choose another hydra.run.dir")
+    return path
+
+
 @hookimpl
 def fancy123_after_stage(stage, index, state, record, ctx):
     if ctx.out_dir is None or not ctx.output.get("stages", True):
         return
     from ..io.mesh import save_mesh
-    save_mesh(record.mesh, ctx.stage_path(stage, ".glb"))
+    save_mesh(record.mesh, _not_an_input(ctx.stage_path(stage, ".glb"), ctx))
 
 
 @hookimpl
@@ -22,12 +30,12 @@ def fancy123_run_end(state, ctx):
     if ctx.out_dir is None:
         return
     from ..io.mesh import atomic_write, save_mesh
-    path = save_mesh(state.mesh, ctx.out_dir / "mesh.glb")
+    path = save_mesh(state.mesh, _not_an_input(ctx.out_dir / "mesh.glb", ctx))
     log.info("final mesh: %s", path)
     if ctx.output.get("report", True):
         from ..report import make_report
         image = make_report(state, state.history, res=int(ctx.output.get("report_res", 256)), renderer=ctx.renderer)
-        with atomic_write(ctx.out_dir / "report.png") as tmp:
+        with atomic_write(_not_an_input(ctx.out_dir / "report.png", ctx)) as tmp:
             image.save(tmp, format="PNG")
         log.info("report: %s", ctx.out_dir / "report.png")
 

@@ -67,3 +67,15 @@ def test_verbose_shows_traceback(tmp_path, image):
     out = _run(tmp_path, "backbone=mesh", f"backbone.mesh={tmp_path / 'nope.glb'}", f"input={image}", "enhancers=[]",
                verbose=True)
     assert out.returncode != 0 and "Traceback" in out.stderr
+
+
+def test_never_overwrites_an_input_mesh(tmp_path, image):
+    import trimesh
+    run = tmp_path / "run"
+    run.mkdir()
+    trimesh.creation.icosphere().export(run / "mesh.glb")
+    before = (run / "mesh.glb").read_bytes()
+    out = _run(tmp_path, "backbone=mesh", f"backbone.mesh={run / 'mesh.glb'}", f"backbone.frame=project",
+               f"input={image}", "enhancers=[]", "output.stages=false", "output.report=false")
+    assert out.returncode != 0 and "refusing to overwrite" in out.stderr
+    assert (run / "mesh.glb").read_bytes() == before
