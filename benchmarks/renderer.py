@@ -3,9 +3,9 @@
     python benchmarks/renderer.py --json results/renderer.json [--object DIR] [--repeats 15]
 
 A GSO object (default: the bundled one) is subdivided to about 100k faces and rendered at
-512x512 from one view: ``raster_ms`` (``rasterize``: triangle ids + depth + foreground
-compaction + the barycentrics' forward values, everything ``rasterize`` returns),
-``raster_ids_ms`` (the numba id search alone), ``render_ms`` (full RGBA forward incl. interpolate
+512x512 from one view: ``raster_ms`` (triangle ids + depth: the numba z-buffer kernel, the
+image embree computes too), ``rasterize_ms`` (everything ``rasterize`` returns: that plus the
+foreground list and the barycentrics' forward values), ``render_ms`` (full RGBA forward incl. interpolate
 and antialias), ``backward_ms`` (loss on RGBA w.r.t. vertex positions and colours),
 ``embree_ms`` (the same id image by trimesh's embreex ray caster, BVH built beforehand; timed
 alternately with ``raster_ms`` so the ratio is a same-load one) and
@@ -125,16 +125,18 @@ def main() -> None:
     def ids_only():
         return _kernels.triangle_ids(cnp, fnp, h, w)
 
-    raster_ids_ms = median_ms(ids_only, args.repeats)
     render_ms = median_ms(lambda: render_rgba(mesh, cams), args.repeats)
     fwd_bwd_ms = median_ms(lambda: fwd_bwd(mesh, cams), args.repeats)
 
     from trimesh.ray.ray_pyembree import RayMeshIntersector
     caster = RayMeshIntersector(trimesh.Trimesh(mesh.vertices.double().numpy(), mesh.faces.numpy(), process=False))
     origins, dirs = pixel_rays(cams)
-    # interleaved with the rasterizer: the speed-up is a same-load ratio
-    raster_ms, embree_ms = paired_median_ms(lambda: rasterize(clip, mesh.faces, args.res),
-                                            lambda: caster.intersects_first(origins[0], dirs[0]), args.repeats)
+    # interleaved with embree, so the speed-up is a same-load ratio. `raster_ms` is the issue's
+    # "triangle ids + depth" (the z-buffer kernel: the same image embree computes);
+    # `rasterize_ms` adds what `rasterize` returns besides (foreground list, barycentrics).
+    raster_ms, embree_ms = paired_median_ms(ids_only, lambda: caster.intersects_first(origins[0], dirs[0]),
+                                            args.repeats)
+    rasterize_ms = median_ms(lambda: rasterize(clip, mesh.faces, args.res), args.repeats)
     ref = embree_triangle_ids(mesh.vertices, mesh.faces, cams)
     agreement = id_agreement(rasterize(clip, mesh.faces, args.res).tri_id.numpy(), ref)
 
@@ -155,7 +157,7 @@ def main() -> None:
 
     result = {
         "faces": int(mesh.num_faces), "res": args.res,
-        "raster_ms": raster_ms, "raster_ids_ms": raster_ids_ms, "render_ms": render_ms,
+        "raster_ms": raster_ms, "rasterize_ms": rasterize_ms, "render_ms": render_ms,
         "backward_ms": fwd_bwd_ms - render_ms, "fwd_bwd_ms": fwd_bwd_ms,
         "embree_ms": embree_ms, "speedup_vs_embree": embree_ms / raster_ms, "id_agreement": agreement,
         "mv6_faces": int(mesh50.num_faces), "mv6_320_fwd_bwd_ms": mv_ms,
