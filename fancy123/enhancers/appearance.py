@@ -77,6 +77,7 @@ DEFAULTS: dict[str, Any] = {
     "levels": 1,              # > 1: coarse-to-fine sum of grids G/2^l (same G-grid smoothness)
     "band_px": 16,            # alpha term on pixels this close (full-res px) to a silhouette
     "save_views": True,
+    "cpu_threads": 1,         # torch threads for the loop on CPU (0 = leave as is); see enhance_appearance
     "keep_unseen": True,      # vertices no view colours keep the backbone's colour (else propagate)
 }
 
@@ -457,7 +458,16 @@ def enhance_appearance(mesh: Mesh, views: Views, params: dict[str, Any] | None =
     the warped views)."""
     p = {**DEFAULTS, **(params or {})}
     views = views.to(mesh.device)
-    result = optimize_fields(mesh, views, p, renderer, progress=progress)
+    # Each iteration is many small tensor ops, where intra-op threads give little and cost sync:
+    # on the 2-core dev VM, 1 thread took 5.0-7.8 s and 2 threads 6.2-7.4 s (median of 5 objects,
+    # runs varying with the VM's steal time); the evaluation runs used 1 thread as well.
+    threads = torch.get_num_threads()
+    if mesh.device.type == "cpu" and int(p["cpu_threads"]) > 0:
+        torch.set_num_threads(int(p["cpu_threads"]))
+    try:
+        result = optimize_fields(mesh, views, p, renderer, progress=progress)
+    finally:
+        torch.set_num_threads(threads)
     keep = bool(p["keep_unseen"]) and mesh.vertex_colors is not None
     with torch.no_grad():
         plan = UnprojectionPlan.build(mesh, views.cameras, renderer,

@@ -26,6 +26,7 @@ appearance:
   band_px: 16          # alpha term evaluated this close to a silhouette (full-res px)
   cos_power: 2.0
   depth_tol: 0.01
+  cpu_threads: 1       # torch threads for the loop on CPU (small ops: 1 is faster than 2; 0 = as is)
   save_views: true     # write the warped views as <stage>_views.png
   # Deviation from the paper's P (which propagates neighbours' colours to vertices no view sees):
   # an LRM mesh already has colours there, a better guess than propagation (meshes without
