@@ -268,6 +268,14 @@ def _padded(view: torch.Tensor, rank: torch.Tensor, kmax: int, values: torch.Ten
     return out
 
 
+def _sample(table: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples of table (N, C, H, W) at grid (N, 1, K, 2) (normalised) -> (N, K, C)."""
+    if grid.shape[2] == 0:
+        return table.new_zeros(table.shape[0], 0, table.shape[1])
+    return F.grid_sample(table, grid, mode="bilinear", padding_mode="border",
+                         align_corners=False)[:, :, 0].permute(0, 2, 1)
+
+
 def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = None, renderer: Any = None,
                     progress: bool = False) -> AppearanceResult:
     """Optimise one offset grid per view (see the module docstring); returns the best fields and
@@ -353,6 +361,10 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
         band_target = _padded(bk, rb, k3, cover_l[bk, 0, by, bx], n)
         band_ok = _padded(bk, rb, k3, torch.ones_like(bk, dtype=torch.bool), n, False).to(dt)
 
+        # each point set samples only the channels it uses (the grid_sample backward scales with them)
+        t_pair = table[:, [0, 1, 2, C_FG]].contiguous()                          # RGB, eroded fg
+        t_fg = table[:, [0, 1, 2, 3] + ([C_N, C_N + 1, C_N + 2] if use_normals else [])].contiguous()
+        t_band = table[:, [C_ALPHA]].contiguous()                                # alpha of the alpha term
         pos = torch.cat([pair_pos, fg_pos, band_pos], 1)                      # (N, K, 2) opt px
         sizes = (k1, k2, k3)
         # the fields are evaluated where full-res dense_field puts these points (align_corners)
@@ -388,11 +400,10 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
         fields = compose()
         d = F.grid_sample(fields.permute(0, 3, 1, 2), field_grid, mode="bilinear", padding_mode="border",
                           align_corners=True)[:, :, 0].permute(0, 2, 1)             # (N, K, 2) full-res px
-        vals = F.grid_sample(table, image_grid + d[:, None] * to_norm, mode="bilinear", padding_mode="border",
-                             align_corners=False)[:, :, 0].permute(0, 2, 1)       # (N, K, C)
-        v_pair, v_fg, v_band = torch.split(vals, sizes, 1)
+        g_pair, g_fg, g_band = torch.split(image_grid + d[:, None] * to_norm, sizes, 2)
+        v_pair, v_fg, v_band = _sample(t_pair, g_pair), _sample(t_fg, g_fg), _sample(t_band, g_band)
         # unprojection of the warped images (the foreground test follows the warps)
-        wgt = (pair_w * (v_pair[..., C_FG].detach() > 0.999).to(dt)).reshape(-1)
+        wgt = (pair_w * (v_pair[..., 3].detach() > 0.999).to(dt)).reshape(-1)
         wsum = torch.zeros(nv, dtype=dt, device=device).index_add_(0, pair_v, wgt)
         colors = torch.zeros(nv, 3, dtype=dt, device=device).index_add(
             0, pair_v, wgt[:, None] * v_pair[..., :3].reshape(-1, 3))
@@ -404,12 +415,12 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
         if eps > 0:
             res2 = 2 * eps * ((res2 + eps ** 2).sqrt() - eps)  # Charbonnier: ~r^2 below eps, linear above
         terms = {"rgb": (known * res2).sum() / (3 * denom),
-                 "alpha": (band_ok * (v_band[..., C_ALPHA] - band_target).square()).sum() / denom,
+                 "alpha": (band_ok * (v_band[..., 0] - band_target).square()).sum() / denom,
                  "smooth": smoothness(fields)}
         loss = p["w_rgb"] * terms["rgb"] + p["w_alpha"] * terms["alpha"] + p["w_smooth"] * terms["smooth"]
         if mesh_n is not None:
             fgn = ((v_fg[..., 3].detach() > 0.5) & fg_ok).to(dt)
-            terms["normal"] = (fgn * (v_fg[..., C_N:C_N + 3] - mesh_n).square().sum(-1)).sum() / (3 * denom)
+            terms["normal"] = (fgn * (v_fg[..., 4:7] - mesh_n).square().sum(-1)).sum() / (3 * denom)
             loss = loss + p["w_normal"] * terms["normal"]
         if float(p["w_vertex"]) > 0:
             dev = (v_pair[..., :3].reshape(-1, 3) - colors.index_select(0, pair_v)).square().sum(-1)
