@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import torch
 
@@ -74,5 +74,3 @@ class Backbone(Protocol):
 class Enhancer(Protocol):
     def __call__(self, state: State, cfg: Any, ctx: StageContext) -> State: ...
 
-
-Metric = Callable[..., float]

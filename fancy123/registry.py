@@ -10,7 +10,7 @@ import importlib
 import os
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any, Callable
+from typing import Any
 
 import pluggy
 
@@ -144,5 +144,3 @@ def config_dirs(pm: pluggy.PluginManager | None = None) -> list[str]:
         dirs.extend(str(d) for d in result)
     return dirs
 
-
-Factory = Callable[..., Any]

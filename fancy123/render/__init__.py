@@ -17,8 +17,6 @@ from .raster import Raster, rasterize
 from .shading import render_alpha, render_depth, render_normals, render_rgba, shade_colors
 from .torch_backend import TorchRenderer, default_renderer
 
-RENDERERS = {"torch": TorchRenderer, "nvdiffrast": NvdiffrastRenderer}
-
 __all__ = ["Raster", "rasterize", "interpolate", "texture", "antialias", "render_rgba", "render_alpha",
            "render_depth", "render_normals", "shade_colors", "TorchRenderer", "NvdiffrastRenderer",
-           "nvdiffrast_available", "default_renderer", "RENDERERS"]
+           "nvdiffrast_available", "default_renderer"]
