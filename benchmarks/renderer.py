@@ -6,7 +6,8 @@ A GSO object (default: the bundled one) is subdivided to about 100k faces and re
 512x512 from one view: ``raster_ms`` (triangle ids + depth: the numba z-buffer kernel, the
 image embree computes too), ``rasterize_ms`` (everything ``rasterize`` returns: that plus the
 foreground list and the barycentrics' forward values), ``render_ms`` (full RGBA forward incl. interpolate
-and antialias), ``backward_ms`` (loss on RGBA w.r.t. vertex positions and colours),
+and antialias), ``backward_ms`` (MSE of the RGBA render to a fixed target image, backward to vertex positions
+and colours),
 ``embree_ms`` (the same id image by trimesh's embreex ray caster, BVH built beforehand; timed
 alternately with ``raster_ms`` so the ratio is a same-load one) and
 ``id_agreement``. ``mv6_320_fwd_bwd_ms``: forward + backward at 6 InstantMesh views of 320x320
@@ -78,24 +79,40 @@ def median_ms(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
+SETTLE_S = 0.2  # pause before each paired call: embree's worker threads spin for a while after
+# it returns, and a call started in that window runs on a busy machine (measured: the id
+# kernel right after embree takes 23 ms, after a 0.2 s pause 12 ms)
+
+
 def paired_median_ms(fn_a, fn_b, repeats: int) -> tuple[float, float]:
     """Medians of two functions timed alternately (a, b, a, b, ...), so that both see the same
-    machine load: their ratio is meaningful on a shared machine even when absolute times drift."""
+    machine load: their ratio is meaningful on a shared machine even when absolute times drift.
+    Each call starts after a pause of ``SETTLE_S``, so neither is timed against the other's
+    still-spinning threads."""
     fn_a(), fn_b()
     ta, tb = [], []
     for _ in range(repeats):
         for fn, out in ((fn_a, ta), (fn_b, tb)):
+            time.sleep(SETTLE_S)
             t = time.perf_counter()
             fn()
             out.append((time.perf_counter() - t) * 1e3)
     return statistics.median(ta), statistics.median(tb)
 
 
-def fwd_bwd(mesh: Mesh, cams: Cameras):
+def fwd_bwd(mesh: Mesh, cams: Cameras, target: torch.Tensor):
+    """RGBA render and the MSE to a target image (the loss every enhancer optimises),
+    backward to vertex positions and colours."""
     v = mesh.vertices.clone().requires_grad_()
     c = mesh.vertex_colors.clone().requires_grad_()
     img = render_rgba(Mesh(v, mesh.faces, vertex_colors=c), cams)
-    img.square().mean().backward()
+    torch.nn.functional.mse_loss(img, target).backward()
+
+
+def fwd_bwd_target(mesh: Mesh, cams: Cameras) -> torch.Tensor:
+    """A fixed target for :func:`fwd_bwd`: the mesh rendered with its colours darkened."""
+    with torch.no_grad():
+        return render_rgba(mesh.with_(vertex_colors=mesh.vertex_colors * 0.8), cams)
 
 
 def cpu_model() -> str:
@@ -126,7 +143,8 @@ def main() -> None:
         return _kernels.triangle_ids(cnp, fnp, h, w)
 
     render_ms = median_ms(lambda: render_rgba(mesh, cams), args.repeats)
-    fwd_bwd_ms = median_ms(lambda: fwd_bwd(mesh, cams), args.repeats)
+    target = fwd_bwd_target(mesh, cams)
+    fwd_bwd_ms = median_ms(lambda: fwd_bwd(mesh, cams, target), args.repeats)
 
     from trimesh.ray.ray_pyembree import RayMeshIntersector
     caster = RayMeshIntersector(trimesh.Trimesh(mesh.vertices.double().numpy(), mesh.faces.numpy(), process=False))
@@ -143,7 +161,8 @@ def main() -> None:
     conv = get_convention("instantmesh")
     mesh50 = subdivide_to(base, args.faces // 2)
     mv = conv.mv_cameras()
-    mv_ms = median_ms(lambda: fwd_bwd(mesh50, mv), args.repeats)
+    mv_target = fwd_bwd_target(mesh50, mv)
+    mv_ms = median_ms(lambda: fwd_bwd(mesh50, mv, mv_target), args.repeats)
 
     tex_cams = Cameras.from_orbit([20.0] * 12 + [-10.0] * 12, [30.0 * i for i in range(12)] * 2, 4.0, 512,
                                   fov_y_deg=30.0)

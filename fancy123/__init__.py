@@ -5,5 +5,8 @@ import os
 # threads spin and starve each other on small CPUs (4-10x slower renders on 2 cores).
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from .hookspecs import hookimpl, hookspec  # noqa: F401
+from ._malloc import tune_malloc
+
+tune_malloc()  # large render buffers reuse mapped pages (see _malloc.py; FANCY123_MALLOC_TUNING=0 opts out)
 
 __version__ = "0.1.0"

@@ -191,10 +191,12 @@ class Cameras:
 
     def to_clip(self, points: torch.Tensor) -> torch.Tensor:
         """World points (P, 3) or (N, P, 3) -> homogeneous clip coordinates (N, P, 4)."""
-        if points.ndim == 2:
-            points = points.unsqueeze(0).expand(len(self), -1, -1)
-        homo = torch.cat([points, torch.ones_like(points[..., :1])], -1)
-        return homo @ self.full_matrix.transpose(1, 2)
+        m = self.full_matrix
+        # x @ M[:3]^T + M[3] rather than [x, 1] @ M^T: no concatenated copy of the points
+        # (points (P, 3) broadcast over the N matrices)
+        return torch.baddbmm(m[:, None, :, 3].expand(-1, points.shape[-2], -1),
+                             points.expand(len(self), -1, -1) if points.ndim == 2 else points,
+                             m[:, :, :3].transpose(1, 2))
 
     def to_camera(self, points: torch.Tensor) -> torch.Tensor:
         """World points (P, 3) -> camera-space points (N, P, 3)."""

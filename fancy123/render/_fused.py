@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from numba import njit, prange
 
-from ._kernels import bary_at
+from ._kernels import bary_at, pixel_row_col
 
 
 def _chunks(p: int) -> int:
@@ -27,51 +27,99 @@ def _bary_fwd(table, corner, fg_pix, height, width):
     bary = np.empty((p_total, 3), table.dtype)
     zndc = np.empty(p_total, table.dtype)
     for p in prange(p_total):
-        b0, b1, b2, zn = bary_at(table, corner[p, 0], corner[p, 1], corner[p, 2], fg_pix[p], height, width)
+        row, col = pixel_row_col(fg_pix[p], height, width)
+        b0, b1, b2, zn = bary_at(table, corner[p, 0], corner[p, 1], corner[p, 2], row, col, height, width)
         bary[p, 0], bary[p, 1], bary[p, 2] = b0, b1, b2
         zndc[p] = zn
     return bary, zndc
 
 
+@njit(cache=True)
+def sum_buffers(acc):
+    """acc (K, M, C) -> (M, C) summed over K (numba's ``sum(axis=0)`` is several times slower)."""
+    k_total, m_rows, c_dim = acc.shape
+    if k_total == 0:
+        return np.zeros((m_rows, c_dim), acc.dtype)
+    out = acc[0].copy()
+    for k in range(1, k_total):
+        for i in range(m_rows):
+            for c in range(c_dim):
+                out[i, c] += acc[k, i, c]
+    return out
+
+
+def view_chunks(fg_pix: np.ndarray, n_views: int, pix_per_view: int) -> tuple[np.ndarray, bool]:
+    """Chunk boundaries (K + 1,) into the sorted foreground list for the backward scatters.
+
+    With at least as many views as threads the chunks end at view boundaries: the rows of a
+    per-view table (n * V + v) that two chunks write are then disjoint, so they share one
+    output (``shared`` True) and need no private buffers to sum. Otherwise the pixels are
+    split evenly and every chunk accumulates privately."""
+    threads = max(1, numba.get_num_threads())
+    p_total = fg_pix.shape[0]
+    if n_views >= threads and n_views > 1:
+        starts = np.searchsorted(fg_pix, np.arange(n_views + 1) * pix_per_view)
+        k = min(threads, n_views)
+        # group whole views into k chunks of about equal pixel count
+        cuts = np.searchsorted(starts, np.linspace(0, p_total, k + 1)[1:-1])
+        bounds = np.unique(np.concatenate([[0], starts[np.clip(cuts, 0, n_views)], [p_total]]))
+        return bounds.astype(np.int64), True
+    k = max(1, min(threads, p_total // 4096 + 1))
+    return np.linspace(0, p_total, k + 1).astype(np.int64), False
+
+
 @njit(parallel=True, cache=True)
-def _bary_bwd(table, corner, fg_pix, height, width, bary, zndc, g_bary, g_zndc, n_chunks):
-    p_total = corner.shape[0]
-    acc = np.zeros((n_chunks, table.shape[0], 4), table.dtype)
-    step = (p_total + n_chunks - 1) // n_chunks
+def _bary_bwd(table, corner, fg_pix, height, width, bary, zndc, g_bary, g_zndc, bounds, shared):
+    n_chunks = bounds.shape[0] - 1
+    out = np.zeros((table.shape[0], 4), table.dtype)
+    acc = np.zeros((0 if shared else n_chunks, table.shape[0], 4), table.dtype)
+    inv_w = 1.0 / width
     for ch in prange(n_chunks):
-        buf = acc[ch]
-        for p in range(ch * step, min(p_total, (ch + 1) * step)):
+        buf = out if shared else acc[ch]
+        prev = -1
+        row = col = 0
+        for p in range(bounds[ch], bounds[ch + 1]):
             pix = fg_pix[p]
-            col = pix % width
-            row = (pix // width) % height
-            px = (2.0 * col + 1.0) / width - 1.0
+            # foreground pixels are sorted: step along the row, a division only per new row
+            if prev >= 0 and pix - prev < width - col:
+                col += pix - prev
+            else:
+                row, col = pixel_row_col(pix, height, width)
+            prev = pix
+            px = (2.0 * col + 1.0) * inv_w - 1.0
             py = 1.0 - (2.0 * row + 1.0) / height
-            i = (corner[p, 0], corner[p, 1], corner[p, 2])
-            a0 = table[i[0], 0] - px * table[i[0], 3]
-            a1 = table[i[1], 0] - px * table[i[1], 3]
-            a2 = table[i[2], 0] - px * table[i[2], 3]
-            d0 = table[i[0], 1] - py * table[i[0], 3]
-            d1 = table[i[1], 1] - py * table[i[1], 3]
-            d2 = table[i[2], 1] - py * table[i[2], 3]
+            i0, i1, i2 = corner[p, 0], corner[p, 1], corner[p, 2]
+            a0 = table[i0, 0] - px * table[i0, 3]
+            a1 = table[i1, 0] - px * table[i1, 3]
+            a2 = table[i2, 0] - px * table[i2, 3]
+            d0 = table[i0, 1] - py * table[i0, 3]
+            d1 = table[i1, 1] - py * table[i1, 3]
+            d2 = table[i2, 1] - py * table[i2, 3]
             s = (a1 * d2 - a2 * d1) + (a2 * d0 - a0 * d2) + (a0 * d1 - a1 * d0)
             if abs(s) <= 1e-30:
                 continue
             b0, b1, b2 = bary[p, 0], bary[p, 1], bary[p, 2]
-            w = b0 * table[i[0], 3] + b1 * table[i[1], 3] + b2 * table[i[2], 3]
             gb0, gb1, gb2 = g_bary[p, 0], g_bary[p, 1], g_bary[p, 2]
             gz = g_zndc[p]
-            if gz != 0.0 and abs(w) > 1e-12:
-                # zndc = sum b z / sum b w
-                zn = zndc[p]
-                gb0 += gz * (table[i[0], 2] - zn * table[i[0], 3]) / w
-                gb1 += gz * (table[i[1], 2] - zn * table[i[1], 3]) / w
-                gb2 += gz * (table[i[2], 2] - zn * table[i[2], 3]) / w
-                for k in range(3):
-                    buf[i[k], 2] += gz * bary[p, k] / w
-                    buf[i[k], 3] -= gz * zn * bary[p, k] / w
+            if gz != 0.0:
+                w = b0 * table[i0, 3] + b1 * table[i1, 3] + b2 * table[i2, 3]
+                if abs(w) > 1e-12:
+                    # zndc = sum b z / sum b w
+                    zn = zndc[p]
+                    q = gz / w
+                    gb0 += q * (table[i0, 2] - zn * table[i0, 3])
+                    gb1 += q * (table[i1, 2] - zn * table[i1, 3])
+                    gb2 += q * (table[i2, 2] - zn * table[i2, 3])
+                    buf[i0, 2] += q * b0
+                    buf[i1, 2] += q * b1
+                    buf[i2, 2] += q * b2
+                    buf[i0, 3] -= q * zn * b0
+                    buf[i1, 3] -= q * zn * b1
+                    buf[i2, 3] -= q * zn * b2
             # b = u / sum(u)
             dot = gb0 * b0 + gb1 * b1 + gb2 * b2
-            gu0, gu1, gu2 = (gb0 - dot) / s, (gb1 - dot) / s, (gb2 - dot) / s
+            inv_s = 1.0 / s
+            gu0, gu1, gu2 = (gb0 - dot) * inv_s, (gb1 - dot) * inv_s, (gb2 - dot) * inv_s
             # u = a x d  ->  g_a = d x g_u, g_d = g_u x a
             ga0 = d1 * gu2 - d2 * gu1
             ga1 = d2 * gu0 - d0 * gu2
@@ -79,23 +127,25 @@ def _bary_bwd(table, corner, fg_pix, height, width, bary, zndc, g_bary, g_zndc, 
             gd0 = gu1 * a2 - gu2 * a1
             gd1 = gu2 * a0 - gu0 * a2
             gd2 = gu0 * a1 - gu1 * a0
-            buf[i[0], 0] += ga0
-            buf[i[1], 0] += ga1
-            buf[i[2], 0] += ga2
-            buf[i[0], 1] += gd0
-            buf[i[1], 1] += gd1
-            buf[i[2], 1] += gd2
-            buf[i[0], 3] -= px * ga0 + py * gd0
-            buf[i[1], 3] -= px * ga1 + py * gd1
-            buf[i[2], 3] -= px * ga2 + py * gd2
-    return acc.sum(axis=0)
+            buf[i0, 0] += ga0
+            buf[i1, 0] += ga1
+            buf[i2, 0] += ga2
+            buf[i0, 1] += gd0
+            buf[i1, 1] += gd1
+            buf[i2, 1] += gd2
+            buf[i0, 3] -= px * ga0 + py * gd0
+            buf[i1, 3] -= px * ga1 + py * gd1
+            buf[i2, 3] -= px * ga2 + py * gd2
+    if shared:
+        return out
+    return sum_buffers(acc)
 
 
 class BaryFunction(torch.autograd.Function):
     """(table (M, 4) clip coords, corner (P, 3) rows of table, fg_pix (P,)) -> bary (P, 3), zndc (P,)."""
 
     @staticmethod
-    def forward(ctx, table, corner, fg_pix, height, width, pre=None):
+    def forward(ctx, table, corner, fg_pix, height, width, pre=None, num_v=None):
         if pre is None:
             t = table.detach().contiguous().numpy()
             bary, zndc = _bary_fwd(t, corner.numpy(), fg_pix.numpy(), height, width)
@@ -104,19 +154,23 @@ class BaryFunction(torch.autograd.Function):
             bary_t, zndc_t = pre
         ctx.save_for_backward(table, corner, fg_pix, bary_t, zndc_t)
         ctx.hw = (height, width)
+        ctx.num_v = num_v or table.shape[0]  # vertices per view (table rows n * V + v)
         return bary_t, zndc_t
 
     @staticmethod
     def backward(ctx, g_bary, g_zndc):
         table, corner, fg_pix, bary, zndc = ctx.saved_tensors
         if not ctx.needs_input_grad[0]:
-            return None, None, None, None, None, None
+            return None, None, None, None, None, None, None
         gb = torch.zeros_like(bary) if g_bary is None else g_bary.contiguous()
         gz = torch.zeros_like(zndc) if g_zndc is None else g_zndc.contiguous()
         t = table.detach().contiguous().numpy()
-        g = _bary_bwd(t, corner.numpy(), fg_pix.numpy(), ctx.hw[0], ctx.hw[1], bary.numpy(), zndc.numpy(),
-                      gb.to(table.dtype).numpy(), gz.to(table.dtype).numpy(), _chunks(corner.shape[0]))
-        return torch.from_numpy(g), None, None, None, None, None
+        fp = fg_pix.numpy()
+        h, w = ctx.hw
+        bounds, shared = view_chunks(fp, table.shape[0] // ctx.num_v, h * w)
+        g = _bary_bwd(t, corner.numpy(), fp, h, w, bary.numpy(), zndc.numpy(),
+                      gb.to(table.dtype).numpy(), gz.to(table.dtype).numpy(), bounds, shared)
+        return torch.from_numpy(g), None, None, None, None, None, None
 
 
 # ----------------------------------------------------------------------------- interpolation
@@ -148,7 +202,7 @@ def _interp_bwd_table(g_out, vidx, bary, fg_pix, n_rows, n_chunks):
                 v = vidx[p, k]
                 for c in range(c_dim):
                     buf[v, c] += b * g_out[q, c]
-    return acc.sum(axis=0)
+    return sum_buffers(acc)
 
 
 @njit(parallel=True, cache=True)
@@ -202,47 +256,53 @@ def silhouette_masks(clip, faces, nbr):
     n_views = clip.shape[0]
     n_faces = faces.shape[0]
     sign = np.empty((n_views, n_faces), np.int8)
-    for t in prange(n_views * n_faces):
-        n = t // n_faces
-        f = t - n * n_faces
+    for f in prange(n_faces):  # views inside: no integer division per (view, face)
         i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-        x0, y0, w0 = clip[n, i0, 0], clip[n, i0, 1], clip[n, i0, 3]
-        x1, y1, w1 = clip[n, i1, 0], clip[n, i1, 1], clip[n, i1, 3]
-        x2, y2, w2 = clip[n, i2, 0], clip[n, i2, 1], clip[n, i2, 3]
-        det = x0 * (y1 * w2 - y2 * w1) - y0 * (x1 * w2 - x2 * w1) + w0 * (x1 * y2 - x2 * y1)
-        sign[n, f] = 1 if det > 0 else (-1 if det < 0 else 0)
+        for n in range(n_views):
+            x0, y0, w0 = clip[n, i0, 0], clip[n, i0, 1], clip[n, i0, 3]
+            x1, y1, w1 = clip[n, i1, 0], clip[n, i1, 1], clip[n, i1, 3]
+            x2, y2, w2 = clip[n, i2, 0], clip[n, i2, 1], clip[n, i2, 3]
+            det = x0 * (y1 * w2 - y2 * w1) - y0 * (x1 * w2 - x2 * w1) + w0 * (x1 * y2 - x2 * y1)
+            sign[n, f] = 1 if det > 0 else (-1 if det < 0 else 0)
     sil = np.zeros((n_views, n_faces), np.uint8)
-    for t in prange(n_views * n_faces):
-        n = t // n_faces
-        f = t - n * n_faces
-        bits = 0
-        for k in range(3):
-            g = nbr[f, k]
-            if g < 0 or sign[n, f] == 0 or sign[n, g] != sign[n, f]:
-                bits |= 1 << k
-        sil[n, f] = bits
+    for f in prange(n_faces):
+        for n in range(n_views):
+            bits = 0
+            s_f = sign[n, f]
+            for k in range(3):
+                g = nbr[f, k]
+                if g < 0 or s_f == 0 or sign[n, g] != s_f:
+                    bits |= 1 << k
+            sil[n, f] = bits
     return sil
 
 
 @njit(parallel=True, cache=True)
-def edge_search(tri_id, depth, clip, faces, sil, w_eps):
-    """Silhouette crossings between each pixel and its right (dir 0) and lower (dir 1)
-    neighbour. Returns per slot (pixel * 2 + dir): valid (bool), near pixel, far pixel and the
-    edge's end points as flat (n * V + v) indices."""
+def edge_search_mark(tri_id, depth, clip, faces, sil, w_eps):
+    """First pass of the edge search: the silhouette crossing between each pixel and its right
+    (dir 0) and lower (dir 1) neighbour.
+
+    Returns mark (N*H*W*2,) int8 per slot ``pixel * 2 + dir``: -1 for none, else the crossing
+    edge k (0-2) of the nearer pixel's face, plus 4 when the nearer pixel is the neighbour;
+    count (N*H,) crossings per image row, which ``edge_search_fill`` turns into offsets, and
+    fg_count (N*H,) foreground pixels per row.
+    """
     n_views, height, width = tri_id.shape
-    num_v = clip.shape[1]
-    n_slots = n_views * height * width * 2
-    valid = np.zeros(n_slots, np.bool_)
-    near_o = np.empty(n_slots, np.int64)
-    far_o = np.empty(n_slots, np.int64)
-    va_o = np.empty(n_slots, np.int64)
-    vb_o = np.empty(n_slots, np.int64)
+    mark = np.empty(n_views * height * width * 2, np.int8)
+    count = np.zeros(n_views * height, np.int64)
+    fg_count = np.zeros(n_views * height, np.int64)
     for task in prange(n_views * height):
         n = task // height
         r = task - n * height
+        k_row = 0
+        k_fg = 0
         for c in range(width):
             pa = (n * height + r) * width + c
+            if tri_id[n, r, c] >= 0:
+                k_fg += 1
             for direction in range(2):
+                s = pa * 2 + direction
+                mark[s] = -1
                 if direction == 0:
                     if c + 1 >= width:
                         continue
@@ -255,13 +315,17 @@ def edge_search(tri_id, depth, clip, faces, sil, w_eps):
                 ib = tri_id[n, r2, c2]
                 if ia == ib:
                     continue
-                pb = (n * height + r2) * width + c2
-                if depth[n, r, c] <= depth[n, r2, c2]:
-                    f, near, far = ia, pa, pb
-                    rn, cn, rf, cf = r, c, r2, c2
+                # neither side on a silhouette triangle (the common case inside the object):
+                # nothing to blend, whichever is nearer
+                if (ia < 0 or sil[n, ia] == 0) and (ib < 0 or sil[n, ib] == 0):
+                    continue
+                near_is_b = not (depth[n, r, c] <= depth[n, r2, c2])
+                if near_is_b:
+                    f, rn, cn, rf, cf = ib, r2, c2, r, c
                 else:
-                    f, near, far = ib, pb, pa
-                    rn, cn, rf, cf = r2, c2, r, c
+                    f, rn, cn, rf, cf = ia, r, c, r2, c2
+                if f < 0:
+                    continue  # both background cannot differ; a background pixel is never nearer
                 bits = sil[n, f]
                 if bits == 0:
                     continue  # interior triangle: no edge to blend across
@@ -296,13 +360,170 @@ def edge_search(tri_id, depth, clip, faces, sil, w_eps):
                         best_k = k
                 if best_k < 0:
                     continue
-                s = pa * 2 + direction
-                valid[s] = True
-                near_o[s] = near
-                far_o[s] = far
-                va_o[s] = n * num_v + faces[f, best_k]
-                vb_o[s] = n * num_v + faces[f, (best_k + 1) % 3]
-    return valid, near_o, far_o, va_o, vb_o
+                mark[s] = best_k + (4 if near_is_b else 0)
+                k_row += 1
+        count[task] = k_row
+        fg_count[task] = k_fg
+    return mark, count, fg_count
+
+
+@njit(parallel=True, cache=True)
+def edge_search_fill(mark, count, fg_count, tri_id, faces, num_v):
+    """Second pass: the crossings of ``edge_search_mark`` in slot order, as the
+    :class:`~fancy123.render.antialias.EdgeCrossings` fields: near, far (flat pixels), va, vb
+    (flat n * V + v), horizontal (bool), ortho, along (pixel units), step (+-1), and near_fg,
+    far_fg (the pixels' rows in the raster's foreground list, -1 on background) (Q,) each."""
+    n_views, height, width = tri_id.shape
+    n_rows = n_views * height
+    off = np.zeros(n_rows + 1, np.int64)
+    fg_off = np.zeros(n_rows + 1, np.int64)
+    for i in range(n_rows):
+        off[i + 1] = off[i] + count[i]
+        fg_off[i + 1] = fg_off[i] + fg_count[i]
+    q_total = off[n_rows]
+    near_o = np.empty(q_total, np.int64)
+    far_o = np.empty(q_total, np.int64)
+    va_o = np.empty(q_total, np.int64)
+    vb_o = np.empty(q_total, np.int64)
+    hz_o = np.empty(q_total, np.bool_)
+    ortho_o = np.empty(q_total, np.float64)
+    along_o = np.empty(q_total, np.float64)
+    step_o = np.empty(q_total, np.float64)
+    near_fg = np.empty(q_total, np.int64)
+    far_fg = np.empty(q_total, np.int64)
+    for task in prange(n_rows):
+        if count[task] == 0:
+            continue
+        n = task // height
+        r = task - n * height
+        q = off[task]
+        fg_a = fg_off[task]      # foreground row of the next foreground pixel in row r
+        fg_b = fg_off[task + 1]  # ... and in row r + 1 (same view when it exists)
+        for c in range(width):
+            pa = (n * height + r) * width + c
+            a_fg = tri_id[n, r, c] >= 0
+            b_fg = r + 1 < height and tri_id[n, r + 1, c] >= 0
+            for direction in range(2):
+                m = mark[pa * 2 + direction]
+                if m >= 0:
+                    k = m & 3
+                    row_a = fg_a if a_fg else -1
+                    if direction == 0:
+                        r2, c2, pb = r, c + 1, pa + 1
+                        row_b = (fg_a + (1 if a_fg else 0)) if tri_id[n, r, c + 1] >= 0 else -1
+                    else:
+                        r2, c2, pb = r + 1, c, pa + width
+                        row_b = fg_b if b_fg else -1
+                    if m >= 4:
+                        near, far, rn, cn = pb, pa, r2, c2
+                        near_fg[q], far_fg[q] = row_b, row_a
+                        f = tri_id[n, r2, c2]
+                    else:
+                        near, far, rn, cn = pa, pb, r, c
+                        near_fg[q], far_fg[q] = row_a, row_b
+                        f = tri_id[n, r, c]
+                    near_o[q] = near
+                    far_o[q] = far
+                    va_o[q] = n * num_v + faces[f, k]
+                    vb_o[q] = n * num_v + faces[f, (k + 1) % 3]
+                    hz_o[q] = direction == 0
+                    ortho_o[q] = (rn + 0.5) if direction == 0 else (cn + 0.5)
+                    along_o[q] = (cn + 0.5) if direction == 0 else (rn + 0.5)
+                    step_o[q] = (-1.0 if m >= 4 else 1.0)
+                    q += 1
+            if a_fg:
+                fg_a += 1
+            if b_fg:
+                fg_b += 1
+    return near_o, far_o, va_o, vb_o, hz_o, ortho_o, along_o, step_o, near_fg, far_fg
+
+
+@njit(cache=True, inline="always")
+def _screen_vertex(table, i, height, width, w_eps):
+    """Pixel coordinates (x, y) of clip row i and their derivatives (dx/dX, dx/dW, dy/dY,
+    dy/dW); a vertex with w <= w_eps is taken at w = 1 with no w derivative (as ``_screen``)."""
+    w = np.float64(table[i, 3])
+    if w > w_eps:
+        inv = 1.0 / w
+        x = (table[i, 0] * inv + 1.0) * 0.5 * width
+        y = (1.0 - table[i, 1] * inv) * 0.5 * height
+        return x, y, 0.5 * width * inv, -0.5 * width * table[i, 0] * inv * inv, \
+            -0.5 * height * inv, 0.5 * height * table[i, 1] * inv * inv
+    return (table[i, 0] + 1.0) * 0.5 * width, (1.0 - table[i, 1]) * 0.5 * height, 0.5 * width, 0.0, -0.5 * height, 0.0
+
+
+@njit(parallel=True, cache=True)
+def crossing_fwd(table, va, vb, hz, ortho, along, step, height, width, w_eps):
+    """t (Q,) of ``antialias.crossing_fraction`` (clamped to [0, 1], 0.5 for an edge parallel
+    to the pair's line) in table's dtype."""
+    q_total = va.shape[0]
+    t_out = np.empty(q_total, table.dtype)
+    for q in prange(q_total):
+        ax, ay, _, _, _, _ = _screen_vertex(table, va[q], height, width, w_eps)
+        bx, by, _, _, _, _ = _screen_vertex(table, vb[q], height, width, w_eps)
+        ua, ub, oa, ob = (ax, bx, ay, by) if hz[q] else (ay, by, ax, bx)
+        denom = ob - oa
+        if abs(denom) <= 1e-12:
+            t_out[q] = 0.5
+            continue
+        u = ua + (ortho[q] - oa) * (ub - ua) / denom
+        t_out[q] = min(max((u - along[q]) * step[q], 0.0), 1.0)
+    return t_out
+
+
+@njit(cache=True)
+def crossing_bwd(table, va, vb, hz, ortho, along, step, g_t, height, width, w_eps):
+    """Gradient of ``crossing_fwd`` w.r.t. table (M, 4) for the upstream gradient g_t (Q,)."""
+    g = np.zeros((table.shape[0], 4), table.dtype)
+    for q in range(va.shape[0]):
+        if g_t[q] == 0.0:
+            continue
+        ax, ay, dax_x, dax_w, day_y, day_w = _screen_vertex(table, va[q], height, width, w_eps)
+        bx, by, dbx_x, dbx_w, dby_y, dby_w = _screen_vertex(table, vb[q], height, width, w_eps)
+        h = hz[q]
+        ua, ub, oa, ob = (ax, bx, ay, by) if h else (ay, by, ax, bx)
+        denom = ob - oa
+        if abs(denom) <= 1e-12:
+            continue
+        lam = (ortho[q] - oa) / denom           # fraction along the edge a -> b
+        t = (ua + lam * (ub - ua) - along[q]) * step[q]
+        if t < 0.0 or t > 1.0:
+            continue  # clamped: no gradient (torch's clamp passes it at the bounds too)
+        gs = g_t[q] * step[q]
+        g_ua = gs * (1.0 - lam)
+        g_ub = gs * lam
+        g_oa = gs * (ub - ua) * (lam - 1.0) / denom
+        g_ob = -gs * (ub - ua) * lam / denom
+        g_ax, g_ay, g_bx, g_by = (g_ua, g_oa, g_ub, g_ob) if h else (g_oa, g_ua, g_ob, g_ub)
+        ia, ib = va[q], vb[q]
+        g[ia, 0] += g_ax * dax_x
+        g[ia, 1] += g_ay * day_y
+        g[ia, 3] += g_ax * dax_w + g_ay * day_w
+        g[ib, 0] += g_bx * dbx_x
+        g[ib, 1] += g_by * dby_y
+        g[ib, 3] += g_bx * dbx_w + g_by * dby_w
+    return g
+
+
+class CrossingFunction(torch.autograd.Function):
+    """(table (M, 4) clip coordinates, EdgeCrossings fields) -> t (Q,) (``crossing_fraction``)."""
+
+    @staticmethod
+    def forward(ctx, table, va, vb, hz, ortho, along, step, height, width, w_eps):
+        t = table.detach().contiguous()
+        args = (va.numpy(), vb.numpy(), hz.numpy(), ortho.to(torch.float64).numpy(),
+                along.to(torch.float64).numpy(), step.to(torch.float64).numpy())
+        ctx.save_for_backward(t)
+        ctx.args = args
+        ctx.hw = (height, width, w_eps)
+        return torch.from_numpy(crossing_fwd(t.numpy(), *args, height, width, w_eps))
+
+    @staticmethod
+    def backward(ctx, g_t):
+        (t,) = ctx.saved_tensors
+        h, w, eps = ctx.hw
+        g = crossing_bwd(t.numpy(), *ctx.args, g_t.to(t.dtype).contiguous().numpy(), h, w, eps)
+        return (torch.from_numpy(g),) + (None,) * 9
 
 
 # ----------------------------------------------------------------------------- foreground-only interpolation
@@ -338,7 +559,7 @@ def _interp_fg_bwd(g_out, table, vidx, bary, n_rows, n_chunks, want_table, want_
                     for c in range(c_dim):
                         s += g_out[p, c] * table[v, c]
                     g_bary[p, k] = s
-    return acc.sum(axis=0), g_bary
+    return sum_buffers(acc), g_bary
 
 
 class InterpFgFunction(torch.autograd.Function):
@@ -413,13 +634,13 @@ def _aa_grads(g_out, near, far, t, delta):
 
 
 @njit(cache=True)
-def _scatter_pair_grads(g_img, near, far, big_g, rows):
-    """g_img[rows[near]] += G, g_img[rows[far]] -= G (rows: pixel -> row of g_img, -1 = none;
-    only the first g_img.shape[1] channels)."""
+def _scatter_pair_grads(g_img, rows_near, rows_far, big_g):
+    """g_img[rows_near] += G, g_img[rows_far] -= G (row -1 = none; only the first
+    g_img.shape[1] channels)."""
     c_dim = g_img.shape[1]
-    for q in range(near.shape[0]):
-        a = rows[near[q]]
-        b = rows[far[q]]
+    for q in range(rows_near.shape[0]):
+        a = rows_near[q]
+        b = rows_far[q]
         for c in range(c_dim):
             if a >= 0:
                 g_img[a, c] += big_g[q, c]
@@ -447,8 +668,7 @@ class AntialiasFunction(torch.autograd.Function):
         g_color = None
         if ctx.needs_input_grad[0]:
             g_color = g.clone()
-            rows = np.arange(g_color.shape[0], dtype=np.int64)
-            _scatter_pair_grads(g_color.numpy(), near.numpy(), far.numpy(), big_g, rows)
+            _scatter_pair_grads(g_color.numpy(), near.numpy(), far.numpy(), big_g)
         g_tt = torch.from_numpy(g_t).to(ctx.t_dtype) if ctx.needs_input_grad[1] else None
         return g_color, g_tt, None, None
 
@@ -486,28 +706,28 @@ class CompositeAAFunction(torch.autograd.Function):
     colours and t."""
 
     @staticmethod
-    def forward(ctx, fg_col, t, fg_pix, n_pix, bg, near, far, pix_row):
+    def forward(ctx, fg_col, t, fg_pix, n_pix, bg, near, far, near_fg, far_fg):
         col = fg_col.detach().contiguous()
         out = _composite_fwd(col.numpy(), fg_pix.numpy(), n_pix, bg.to(col.dtype).numpy())
         tt = t.detach().to(col.dtype).contiguous()
         delta = _aa_apply(out, near.numpy(), far.numpy(), tt.numpy())
-        ctx.save_for_backward(fg_pix, near, far, tt, torch.from_numpy(delta), pix_row)
+        ctx.save_for_backward(fg_pix, near, far, tt, torch.from_numpy(delta), near_fg, far_fg)
         ctx.dtypes = (fg_col.dtype, t.dtype)
         ctx.c_dim = col.shape[1]
         return torch.from_numpy(out)
 
     @staticmethod
     def backward(ctx, g_out):
-        fg_pix, near, far, tt, delta, pix_row = ctx.saved_tensors
+        fg_pix, near, far, tt, delta, near_fg, far_fg = ctx.saved_tensors
         g = g_out.to(delta.dtype).contiguous().numpy()
         big_g, g_t = _aa_grads(g, near.numpy(), far.numpy(), tt.numpy(), delta.numpy())
         g_col = None
         if ctx.needs_input_grad[0]:
             g_fg = _gather_rows(g, fg_pix.numpy(), ctx.c_dim)
-            _scatter_pair_grads(g_fg, near.numpy(), far.numpy(), big_g, pix_row.numpy())
+            _scatter_pair_grads(g_fg, near_fg.numpy(), far_fg.numpy(), big_g)
             g_col = torch.from_numpy(g_fg).to(ctx.dtypes[0])
         g_tt = torch.from_numpy(g_t).to(ctx.dtypes[1]) if ctx.needs_input_grad[1] else None
-        return g_col, g_tt, None, None, None, None, None, None
+        return g_col, g_tt, None, None, None, None, None, None, None
 
 
 # ----------------------------------------------------------------------------- texture (no gradient)
@@ -526,9 +746,11 @@ def texture_bilinear(tex, uv, wrap):
         fy = y - y0f
         x0 = np.int64(x0f)
         y0 = np.int64(y0f)
-        if wrap:
-            xa, xb = x0 % wt, (x0 + 1) % wt
-            ya, yb = y0 % ht, (y0 + 1) % ht
+        if wrap:  # the modulo (an integer division) only off the texture's edge
+            xa = x0 if 0 <= x0 < wt else x0 % wt
+            xb = x0 + 1 if 0 <= x0 + 1 < wt else (x0 + 1) % wt
+            ya = y0 if 0 <= y0 < ht else y0 % ht
+            yb = y0 + 1 if 0 <= y0 + 1 < ht else (y0 + 1) % ht
         else:
             xa, xb = min(max(x0, 0), wt - 1), min(max(x0 + 1, 0), wt - 1)
             ya, yb = min(max(y0, 0), ht - 1), min(max(y0 + 1, 0), ht - 1)

@@ -73,7 +73,9 @@ class EdgeCrossings:
     near/far: flat pixel indices (into N*H*W) of the covered and the other pixel;
     va/vb: flat indices (into N*V) of the crossing silhouette edge's end points;
     horizontal: pair direction; ortho: pixel-unit coordinate of the pair's line across the
-    direction; along: coordinate of the near centre along it; step: +1/-1 toward the far pixel.
+    direction; along: coordinate of the near centre along it; step: +1/-1 toward the far pixel;
+    near_fg/far_fg: the pixels' rows in the raster's foreground list (-1 on background), where
+    the search provides them (the CPU kernel does), else None.
     """
 
     near: torch.Tensor
@@ -84,6 +86,8 @@ class EdgeCrossings:
     ortho: torch.Tensor
     along: torch.Tensor
     step: torch.Tensor
+    near_fg: torch.Tensor | None = None
+    far_fg: torch.Tensor | None = None
 
 
 def _facing(tri_clip: torch.Tensor) -> torch.Tensor:
@@ -104,13 +108,6 @@ def _screen(c: torch.Tensor, h: int, w: int) -> tuple[torch.Tensor, torch.Tensor
     return (c[..., 0] / ww + 1) * (0.5 * w), (1 - c[..., 1] / ww) * (0.5 * h)
 
 
-def _pair_geometry(near, far, horizontal, h, w, dtype) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    col_n = (near % w).to(dtype) + 0.5
-    row_n = ((near // w) % h).to(dtype) + 0.5
-    step = torch.where(horizontal, (far % w - near % w), ((far // w) % h - (near // w) % h)).to(dtype)
-    return torch.where(horizontal, row_n, col_n), torch.where(horizontal, col_n, row_n), step
-
-
 def find_edge_crossings(rast: Raster, faces: torch.Tensor) -> EdgeCrossings:
     """Search the silhouette edges between adjacent pixels of ``rast`` (not differentiable):
     a numba kernel for CPU rasters, vectorised torch otherwise."""
@@ -121,21 +118,16 @@ def find_edge_crossings(rast: Raster, faces: torch.Tensor) -> EdgeCrossings:
 
 
 def _find_edge_crossings_cpu(rast: Raster, faces: torch.Tensor) -> EdgeCrossings:
-    from ._fused import edge_search, silhouette_masks
-    (h, w) = rast.resolution
+    from ._fused import edge_search_fill, edge_search_mark, silhouette_masks
     nbr = _cached_neighbours(faces).cpu().numpy()
     clip = rast._clip.contiguous().numpy()
     f_np = faces.to(torch.int64).cpu().numpy()
     sil = silhouette_masks(clip, f_np, nbr)
-    valid, near, far, va, vb = edge_search(rast.tri_id.numpy(), rast._depth.numpy(),
-                                           clip, f_np, sil, _W_EPS)
-    slots = np.flatnonzero(valid)
-    near_t = torch.from_numpy(near[slots])
-    far_t = torch.from_numpy(far[slots])
-    horizontal = torch.from_numpy(slots % 2 == 0)
-    ortho, along, step = _pair_geometry(near_t, far_t, horizontal, h, w, rast._clip.dtype)
-    return EdgeCrossings(near_t, far_t, torch.from_numpy(va[slots]), torch.from_numpy(vb[slots]), horizontal,
-                         ortho, along, step)
+    tri_id = rast.tri_id.numpy()
+    mark, count, fg_count = edge_search_mark(tri_id, rast._depth.numpy(), clip, f_np, sil, _W_EPS)
+    out = [torch.from_numpy(a) for a in edge_search_fill(mark, count, fg_count, tri_id, f_np, rast.num_vertices)]
+    dtype = rast._clip.dtype
+    return EdgeCrossings(*out[:5], *(a.to(dtype) for a in out[5:8]), *out[8:])
 
 
 def _find_edge_crossings_torch(rast: Raster, faces: torch.Tensor) -> EdgeCrossings:
@@ -213,6 +205,10 @@ def crossing_fraction(ec: EdgeCrossings, clip: torch.Tensor, resolution: tuple[i
     [0, 1] from the near centre (Q,), differentiable w.r.t. ``clip`` (N, V, 4)."""
     h, w = resolution
     table = clip.reshape(-1, 4)
+    from . import raster as _raster
+    if clip.device.type == "cpu" and _raster.FUSED:
+        from ._fused import CrossingFunction
+        return CrossingFunction.apply(table, ec.va, ec.vb, ec.horizontal, ec.ortho, ec.along, ec.step, h, w, _W_EPS)
     ax, ay = _screen(table[ec.va], h, w)
     bx, by = _screen(table[ec.vb], h, w)
     hz = ec.horizontal

@@ -28,9 +28,23 @@ def check_clip_faces(clip: torch.Tensor, faces: torch.Tensor) -> None:
         raise ValueError(f"faces must be (F, 3) vertex indices, got {tuple(faces.shape)}")
     if faces.dtype.is_floating_point:
         raise ValueError(f"faces must be integer, got {faces.dtype}")
-    if faces.numel() and (int(faces.min()) < 0 or int(faces.max()) >= clip.shape[1]):
-        raise ValueError(f"face indices out of range [0, {clip.shape[1]}) "
-                         f"(min {int(faces.min())}, max {int(faces.max())})")
+    if faces.numel():
+        lo, hi = _face_index_range(faces)
+        if lo < 0 or hi >= clip.shape[1]:
+            raise ValueError(f"face indices out of range [0, {clip.shape[1]}) (min {lo}, max {hi})")
+
+
+_RANGE_CACHE: list = []
+
+
+def _face_index_range(faces: torch.Tensor) -> tuple[int, int]:
+    """(min, max) of ``faces``, remembered for the last tensor (the same faces are rendered
+    hundreds of times by an optimisation loop; holding it keeps its storage from being reused)."""
+    if _RANGE_CACHE and _RANGE_CACHE[0] is faces and _RANGE_CACHE[1] == faces._version:
+        return _RANGE_CACHE[2]
+    rng = (int(faces.min()), int(faces.max()))
+    _RANGE_CACHE[:] = [faces, faces._version, rng]
+    return rng
 
 
 def pixel_ndc(flat_pix: torch.Tensor, height: int, width: int, dtype) -> tuple[torch.Tensor, torch.Tensor]:
@@ -97,7 +111,6 @@ class Raster:
         self._depth = depth          # (N, H, W) non-differentiable z-buffer, +inf background
         self._fg_pix = fg_pix        # (P,) flat index into N*H*W
         self._fg_face = fg_face      # (P,) int64 face index
-        self._fg_view = fg_pix // (self.resolution[0] * self.resolution[1])
         self._fg_bary = fg_bary      # (P, 3) differentiable
         self._fg_zndc = fg_zndc      # (P,) differentiable
         self._faces = faces
@@ -107,6 +120,14 @@ class Raster:
         self._zndc_dense: torch.Tensor | None = None
         self.aa_cache = None         # filled by antialias
         self._pix_row: torch.Tensor | None = None
+        self._fg_view_t: torch.Tensor | None = None
+
+    @property
+    def _fg_view(self) -> torch.Tensor:
+        """(P,) int64 view index of each foreground pixel."""
+        if self._fg_view_t is None:
+            self._fg_view_t = self._fg_pix // (self.resolution[0] * self.resolution[1])
+        return self._fg_view_t
 
     @property
     def pix_row(self) -> torch.Tensor:
@@ -184,7 +205,7 @@ def rasterize(clip: torch.Tensor, faces: torch.Tensor, resolution: int | tuple[i
         depth = np.full((n, h, w), np.inf, np.float32)
         fg_pix_np = np.zeros(0, np.int64)
         fg_face_np = np.zeros(0, np.int64)
-        corner_np = np.zeros((0, 3), np.int64)
+        corner_np = vidx_np = np.zeros((0, 3), np.int64)
         pre = None
         if fused:
             pre = (torch.zeros(0, 3, dtype=clip.dtype), torch.zeros(0, dtype=clip.dtype))
@@ -192,7 +213,7 @@ def rasterize(clip: torch.Tensor, faces: torch.Tensor, resolution: int | tuple[i
         ids, depth, fg_count, order = _kernels.triangle_ids_full(cnp, fnp, h, w, BAND_ROWS)
         # foreground compaction, and on CPU the barycentrics' forward values, in one pass
         tnp = table.detach().contiguous().numpy() if fused else cnp.reshape(n * v, 4)
-        fg_pix_np, fg_face_np, corner_np, b_np, z_np = _kernels.compact_bary(
+        fg_pix_np, fg_face_np, corner_np, vidx_np, b_np, z_np = _kernels.compact_bary(
             ids, fg_count, fnp, v, tnp, BAND_ROWS, order, fused)
         pre = (torch.from_numpy(b_np), torch.from_numpy(z_np)) if fused else None
     tri_id = torch.from_numpy(ids).to(device)
@@ -201,10 +222,11 @@ def rasterize(clip: torch.Tensor, faces: torch.Tensor, resolution: int | tuple[i
     fg_face = torch.from_numpy(fg_face_np).to(device)
     corner = torch.from_numpy(corner_np).to(device)                  # (P, 3) rows of clip.view(N*V, 4)
     if fused:
-        bary, zndc = BaryFunction.apply(table, corner, fg_pix, h, w, pre)
+        bary, zndc = BaryFunction.apply(table, corner, fg_pix, h, w, pre, v)
     else:
         px, py = pixel_ndc(fg_pix, h, w, clip.dtype)
         bary, zndc = perspective_barycentrics(table[corner.reshape(-1)].view(-1, 3, 4), px, py)
     r = Raster(tri_id, depth_t, fg_pix, fg_face, bary, zndc, faces, clip)
     r._corner = corner
+    r._vidx_cache = (faces, faces._version, torch.from_numpy(vidx_np).to(device))  # corner_index(faces)
     return r

@@ -101,10 +101,14 @@ def _render_rgba_fused(mesh: Mesh, clip: torch.Tensor, rast, background, antiali
         ec = edge_crossings(rast, mesh.faces)
         t = crossing_fraction(ec, clip, (h, w)).to(dtype)
         near, far = ec.near, ec.far
+        if ec.near_fg is not None:
+            near_fg, far_fg = ec.near_fg, ec.far_fg
+        else:
+            near_fg, far_fg = rast.pix_row[near], rast.pix_row[far]
     else:
         t = torch.zeros(0, dtype=dtype)
-        near = far = torch.zeros(0, dtype=torch.int64)
-    out = CompositeAAFunction.apply(fg, t, rast._fg_pix, n * h * w, bg, near, far, rast.pix_row)
+        near = far = near_fg = far_fg = torch.zeros(0, dtype=torch.int64)
+    out = CompositeAAFunction.apply(fg, t, rast._fg_pix, n * h * w, bg, near, far, near_fg, far_fg)
     return out.view(n, h, w, 4)
 
 

@@ -1,6 +1,8 @@
 """Silhouette antialiasing: coverage, gradients vs finite differences, caching."""
 import math
 
+import numpy as np
+
 import torch
 
 from fancy123.cameras import Cameras
@@ -177,3 +179,27 @@ def test_fused_render_rgba_matches_the_four_op_composition(example_object, monke
         assert len(results[0]) == (2 if name == "grey" else 3)
         for a, b in zip(*results):
             assert torch.allclose(a, b, rtol=1e-7, atol=1e-9), name
+
+
+def test_bary_backward_view_chunks_shared_and_private_agree(example_object):
+    """The barycentric backward gives the same vertex gradients whether its chunks share one
+    output (chunks end at view boundaries) or accumulate privately and are summed."""
+    from fancy123.io.mesh import load_gso_object
+    from fancy123.render import _fused
+    mesh = load_gso_object(example_object)
+    cams = Cameras.from_orbit([20.0, -10.0, 5.0], [30.0, 150.0, 250.0], 4.0, 40, fov_y_deg=30.0)
+    cams = Cameras(cams.world_to_cam.double(), cams.projection.double(), cams.resolution, cams.kind)
+    clip = cams.to_clip(mesh.vertices.double())
+    rast = rasterize(clip, mesh.faces, 40)
+    table = clip.reshape(-1, 4).contiguous().numpy()
+    fg = rast._fg_pix.numpy()
+    bary, zndc = rast._fg_bary.detach().numpy(), rast._fg_zndc.detach().numpy()
+    rng = np.random.default_rng(0)
+    g_bary, g_z = rng.random(bary.shape), rng.random(zndc.shape)
+    args = (table, rast._corner.numpy(), fg, 40, 40, bary, zndc, g_bary, g_z)
+    shared = _fused._bary_bwd(*args, np.searchsorted(fg, np.array([0, 1, 3]) * 1600).astype(np.int64), True)
+    private = _fused._bary_bwd(*args, np.linspace(0, len(fg), 4).astype(np.int64), False)
+    single = _fused._bary_bwd(*args, np.array([0, len(fg)], np.int64), True)
+    assert np.abs(single).max() > 0
+    np.testing.assert_allclose(shared, single, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(private, single, rtol=1e-10, atol=1e-12)
