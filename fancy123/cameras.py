@@ -192,11 +192,13 @@ class Cameras:
     def to_clip(self, points: torch.Tensor) -> torch.Tensor:
         """World points (P, 3) or (N, P, 3) -> homogeneous clip coordinates (N, P, 4)."""
         m = self.full_matrix
-        # x @ M[:3]^T + M[3] rather than [x, 1] @ M^T: no concatenated copy of the points
-        # (points (P, 3) broadcast over the N matrices)
-        return torch.baddbmm(m[:, None, :, 3].expand(-1, points.shape[-2], -1),
-                             points.expand(len(self), -1, -1) if points.ndim == 2 else points,
-                             m[:, :, :3].transpose(1, 2))
+        n = len(self)
+        if points.ndim == 2:
+            # one GEMM for all views, x @ M[:3]^T + M[3] (no [x, 1] concatenation, no per-view
+            # copies of the points): (P, 3) @ (3, N*4) -> (P, N, 4) -> (N, P, 4)
+            out = torch.addmm(m[:, :, 3].reshape(1, -1), points, m[:, :, :3].reshape(n * 4, 3).t())
+            return out.view(points.shape[0], n, 4).transpose(0, 1).contiguous()
+        return torch.baddbmm(m[:, None, :, 3], points, m[:, :, :3].transpose(1, 2))
 
     def to_camera(self, points: torch.Tensor) -> torch.Tensor:
         """World points (P, 3) -> camera-space points (N, P, 3)."""

@@ -282,27 +282,20 @@ def edge_search_mark(tri_id, depth, clip, faces, sil, w_eps):
     """First pass of the edge search: the silhouette crossing between each pixel and its right
     (dir 0) and lower (dir 1) neighbour.
 
-    Returns mark (N*H*W*2,) int8 per slot ``pixel * 2 + dir``: -1 for none, else the crossing
-    edge k (0-2) of the nearer pixel's face, plus 4 when the nearer pixel is the neighbour;
-    count (N*H,) crossings per image row, which ``edge_search_fill`` turns into offsets, and
-    fg_count (N*H,) foreground pixels per row.
+    Returns entries (N*H, 2W) int32, of which the first count[row] of each image row are used
+    (the rest is never written, so it costs no memory traffic): ``(c * 2 + dir) * 8 + code``
+    in slot order, code = the crossing edge k (0-2) of the nearer pixel's face, plus 4 when
+    the nearer pixel is the neighbour; and count (N*H,).
     """
     n_views, height, width = tri_id.shape
-    mark = np.empty(n_views * height * width * 2, np.int8)
+    entries = np.empty((n_views * height, 2 * width), np.int32)
     count = np.zeros(n_views * height, np.int64)
-    fg_count = np.zeros(n_views * height, np.int64)
     for task in prange(n_views * height):
         n = task // height
         r = task - n * height
         k_row = 0
-        k_fg = 0
         for c in range(width):
-            pa = (n * height + r) * width + c
-            if tri_id[n, r, c] >= 0:
-                k_fg += 1
             for direction in range(2):
-                s = pa * 2 + direction
-                mark[s] = -1
                 if direction == 0:
                     if c + 1 >= width:
                         continue
@@ -360,26 +353,24 @@ def edge_search_mark(tri_id, depth, clip, faces, sil, w_eps):
                         best_k = k
                 if best_k < 0:
                     continue
-                mark[s] = best_k + (4 if near_is_b else 0)
+                entries[task, k_row] = (c * 2 + direction) * 8 + best_k + (4 if near_is_b else 0)
                 k_row += 1
         count[task] = k_row
-        fg_count[task] = k_fg
-    return mark, count, fg_count
+    return entries, count
 
 
 @njit(parallel=True, cache=True)
-def edge_search_fill(mark, count, fg_count, tri_id, faces, num_v):
+def edge_search_fill(entries, count, tri_id, fg_pix, faces, num_v):
     """Second pass: the crossings of ``edge_search_mark`` in slot order, as the
     :class:`~fancy123.render.antialias.EdgeCrossings` fields: near, far (flat pixels), va, vb
     (flat n * V + v), horizontal (bool), ortho, along (pixel units), step (+-1), and near_fg,
-    far_fg (the pixels' rows in the raster's foreground list, -1 on background) (Q,) each."""
+    far_fg (the pixels' rows in the sorted foreground list ``fg_pix``, -1 on background) (Q,)."""
     n_views, height, width = tri_id.shape
     n_rows = n_views * height
+    p_total = fg_pix.shape[0]
     off = np.zeros(n_rows + 1, np.int64)
-    fg_off = np.zeros(n_rows + 1, np.int64)
     for i in range(n_rows):
         off[i + 1] = off[i] + count[i]
-        fg_off[i + 1] = fg_off[i] + fg_count[i]
     q_total = off[n_rows]
     near_o = np.empty(q_total, np.int64)
     far_o = np.empty(q_total, np.int64)
@@ -392,49 +383,55 @@ def edge_search_fill(mark, count, fg_count, tri_id, faces, num_v):
     near_fg = np.empty(q_total, np.int64)
     far_fg = np.empty(q_total, np.int64)
     for task in prange(n_rows):
-        if count[task] == 0:
+        k_row = count[task]
+        if k_row == 0:
             continue
         n = task // height
         r = task - n * height
+        row_pix = task * width  # flat index of (n, r, 0)
+        # walk the sorted foreground list along rows r and r + 1 as the columns increase
+        pa_fg = np.searchsorted(fg_pix, row_pix)
+        pb_fg = np.searchsorted(fg_pix, row_pix + width)
         q = off[task]
-        fg_a = fg_off[task]      # foreground row of the next foreground pixel in row r
-        fg_b = fg_off[task + 1]  # ... and in row r + 1 (same view when it exists)
-        for c in range(width):
-            pa = (n * height + r) * width + c
-            a_fg = tri_id[n, r, c] >= 0
-            b_fg = r + 1 < height and tri_id[n, r + 1, c] >= 0
-            for direction in range(2):
-                m = mark[pa * 2 + direction]
-                if m >= 0:
-                    k = m & 3
-                    row_a = fg_a if a_fg else -1
-                    if direction == 0:
-                        r2, c2, pb = r, c + 1, pa + 1
-                        row_b = (fg_a + (1 if a_fg else 0)) if tri_id[n, r, c + 1] >= 0 else -1
-                    else:
-                        r2, c2, pb = r + 1, c, pa + width
-                        row_b = fg_b if b_fg else -1
-                    if m >= 4:
-                        near, far, rn, cn = pb, pa, r2, c2
-                        near_fg[q], far_fg[q] = row_b, row_a
-                        f = tri_id[n, r2, c2]
-                    else:
-                        near, far, rn, cn = pa, pb, r, c
-                        near_fg[q], far_fg[q] = row_a, row_b
-                        f = tri_id[n, r, c]
-                    near_o[q] = near
-                    far_o[q] = far
-                    va_o[q] = n * num_v + faces[f, k]
-                    vb_o[q] = n * num_v + faces[f, (k + 1) % 3]
-                    hz_o[q] = direction == 0
-                    ortho_o[q] = (rn + 0.5) if direction == 0 else (cn + 0.5)
-                    along_o[q] = (cn + 0.5) if direction == 0 else (rn + 0.5)
-                    step_o[q] = (-1.0 if m >= 4 else 1.0)
-                    q += 1
-            if a_fg:
-                fg_a += 1
-            if b_fg:
-                fg_b += 1
+        for j in range(k_row):
+            e = entries[task, j]
+            code = e & 7
+            slot = e >> 3
+            c = slot >> 1
+            direction = slot & 1
+            k = code & 3
+            pa = row_pix + c
+            if direction == 0:
+                r2, c2, pb = r, c + 1, pa + 1
+            else:
+                r2, c2, pb = r + 1, c, pa + width
+            while pa_fg < p_total and fg_pix[pa_fg] < pa:
+                pa_fg += 1
+            row_a = pa_fg if pa_fg < p_total and fg_pix[pa_fg] == pa else -1
+            if direction == 0:
+                i = pa_fg + (1 if row_a >= 0 else 0)
+                row_b = i if i < p_total and fg_pix[i] == pb else -1
+            else:
+                while pb_fg < p_total and fg_pix[pb_fg] < pb:
+                    pb_fg += 1
+                row_b = pb_fg if pb_fg < p_total and fg_pix[pb_fg] == pb else -1
+            if code >= 4:
+                near, far, rn, cn = pb, pa, r2, c2
+                near_fg[q], far_fg[q] = row_b, row_a
+                f = tri_id[n, r2, c2]
+            else:
+                near, far, rn, cn = pa, pb, r, c
+                near_fg[q], far_fg[q] = row_a, row_b
+                f = tri_id[n, r, c]
+            near_o[q] = near
+            far_o[q] = far
+            va_o[q] = n * num_v + faces[f, k]
+            vb_o[q] = n * num_v + faces[f, (k + 1) % 3]
+            hz_o[q] = direction == 0
+            ortho_o[q] = (rn + 0.5) if direction == 0 else (cn + 0.5)
+            along_o[q] = (cn + 0.5) if direction == 0 else (rn + 0.5)
+            step_o[q] = (-1.0 if code >= 4 else 1.0)
+            q += 1
     return near_o, far_o, va_o, vb_o, hz_o, ortho_o, along_o, step_o, near_fg, far_fg
 
 
@@ -674,19 +671,27 @@ class AntialiasFunction(torch.autograd.Function):
 
 
 @njit(parallel=True, cache=True)
-def _composite_fwd(fg_col, fg_pix, n_pix, bg):
-    """Dense (n_pix, C + 1): (bg, 0) on background, (colour, 1) on the foreground pixels."""
+def _composite_fwd(fg_col, fg_pix, n_pix, bg, n_chunks):
+    """Dense (n_pix, C + 1): (bg, 0) on background, (colour, 1) on the foreground pixels; one
+    write per pixel (the foreground list is sorted, so every chunk walks it alongside)."""
     c_dim = fg_col.shape[1]
+    p_total = fg_pix.shape[0]
     out = np.empty((n_pix, c_dim + 1), fg_col.dtype)
-    for i in prange(n_pix):
-        for c in range(c_dim):
-            out[i, c] = bg[c]
-        out[i, c_dim] = 0.0
-    for p in prange(fg_pix.shape[0]):
-        q = fg_pix[p]
-        for c in range(c_dim):
-            out[q, c] = fg_col[p, c]
-        out[q, c_dim] = 1.0
+    step = (n_pix + n_chunks - 1) // n_chunks
+    for ch in prange(n_chunks):
+        lo = ch * step
+        hi = min(n_pix, lo + step)
+        p = np.searchsorted(fg_pix, lo)
+        for i in range(lo, hi):
+            if p < p_total and fg_pix[p] == i:
+                for c in range(c_dim):
+                    out[i, c] = fg_col[p, c]
+                out[i, c_dim] = 1.0
+                p += 1
+            else:
+                for c in range(c_dim):
+                    out[i, c] = bg[c]
+                out[i, c_dim] = 0.0
     return out
 
 
@@ -708,7 +713,8 @@ class CompositeAAFunction(torch.autograd.Function):
     @staticmethod
     def forward(ctx, fg_col, t, fg_pix, n_pix, bg, near, far, near_fg, far_fg):
         col = fg_col.detach().contiguous()
-        out = _composite_fwd(col.numpy(), fg_pix.numpy(), n_pix, bg.to(col.dtype).numpy())
+        out = _composite_fwd(col.numpy(), fg_pix.numpy(), n_pix, bg.to(col.dtype).numpy(),
+                             4 * max(1, numba.get_num_threads()))
         tt = t.detach().to(col.dtype).contiguous()
         delta = _aa_apply(out, near.numpy(), far.numpy(), tt.numpy())
         ctx.save_for_backward(fg_pix, near, far, tt, torch.from_numpy(delta), near_fg, far_fg)

@@ -275,8 +275,8 @@ def pixel_row_col(pix, height, width):
 def bary_at(table, i0, i1, i2, row, col, height, width):
     """Perspective-correct barycentrics and NDC depth of the pixel (row, col) on the triangle
     of table rows i0, i1, i2 (clip coordinates); see ``raster.perspective_barycentrics``."""
-    px = (2.0 * col + 1.0) / width - 1.0
-    py = 1.0 - (2.0 * row + 1.0) / height
+    px = (2.0 * col + 1.0) * (1.0 / width) - 1.0
+    py = 1.0 - (2.0 * row + 1.0) * (1.0 / height)
     a0 = table[i0, 0] - px * table[i0, 3]
     a1 = table[i1, 0] - px * table[i1, 3]
     a2 = table[i2, 0] - px * table[i2, 3]
@@ -288,7 +288,8 @@ def bary_at(table, i0, i1, i2, row, col, height, width):
     u2 = a0 * d1 - a1 * d0
     s = u0 + u1 + u2
     if abs(s) > 1e-30:
-        b0, b1, b2 = u0 / s, u1 / s, u2 / s
+        inv_s = 1.0 / s
+        b0, b1, b2 = u0 * inv_s, u1 * inv_s, u2 * inv_s
     else:
         b0 = b1 = b2 = 1.0 / 3.0
     z = b0 * table[i0, 2] + b1 * table[i1, 2] + b2 * table[i2, 2]

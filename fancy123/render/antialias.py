@@ -124,8 +124,9 @@ def _find_edge_crossings_cpu(rast: Raster, faces: torch.Tensor) -> EdgeCrossings
     f_np = faces.to(torch.int64).cpu().numpy()
     sil = silhouette_masks(clip, f_np, nbr)
     tri_id = rast.tri_id.numpy()
-    mark, count, fg_count = edge_search_mark(tri_id, rast._depth.numpy(), clip, f_np, sil, _W_EPS)
-    out = [torch.from_numpy(a) for a in edge_search_fill(mark, count, fg_count, tri_id, f_np, rast.num_vertices)]
+    entries, count = edge_search_mark(tri_id, rast._depth.numpy(), clip, f_np, sil, _W_EPS)
+    out = [torch.from_numpy(a) for a in edge_search_fill(entries, count, tri_id, rast._fg_pix.numpy(), f_np,
+                                                         rast.num_vertices)]
     dtype = rast._clip.dtype
     return EdgeCrossings(*out[:5], *(a.to(dtype) for a in out[5:8]), *out[8:])
 
