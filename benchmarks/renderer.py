@@ -115,6 +115,16 @@ def fwd_bwd_target(mesh: Mesh, cams: Cameras) -> torch.Tensor:
         return render_rgba(mesh.with_(vertex_colors=mesh.vertex_colors * 0.8), cams)
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, total) CPU ticks of the machine so far (Linux ``/proc/stat``; zeros elsewhere):
+    on a virtual machine, time stolen by the hypervisor slows every timing below."""
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
+
+
 def cpu_model() -> str:
     for line in Path("/proc/cpuinfo").read_text().splitlines():
         if line.startswith("model name"):
@@ -131,6 +141,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=15)
     args = ap.parse_args()
 
+    steal0, total0 = cpu_ticks()
     base = load_gso_object(args.object)
     mesh = subdivide_to(base, args.faces)
     cams = Cameras.from_orbit([20.0], [30.0], 4.0, args.res, fov_y_deg=30.0)
@@ -174,6 +185,7 @@ def main() -> None:
 
     textured_ms = median_ms(textured, max(3, args.repeats // 5))
 
+    steal1, total1 = cpu_ticks()
     result = {
         "faces": int(mesh.num_faces), "res": args.res,
         "raster_ms": raster_ms, "rasterize_ms": rasterize_ms, "render_ms": render_ms,
@@ -182,7 +194,8 @@ def main() -> None:
         "mv6_faces": int(mesh50.num_faces), "mv6_320_fwd_bwd_ms": mv_ms,
         "textured_faces": int(base.num_faces), "textured_24x512_ms": textured_ms,
         "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "threads": torch.get_num_threads(),
-                    "torch": torch.__version__, "loadavg_1min": os.getloadavg()[0]},
+                    "torch": torch.__version__, "loadavg_1min": os.getloadavg()[0],
+                    "steal_pct": 100.0 * (steal1 - steal0) / max(1, total1 - total0)},
         "object": str(args.object.name),
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)

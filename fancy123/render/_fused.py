@@ -541,21 +541,30 @@ def _interp_fg_bwd(g_out, table, vidx, bary, n_rows, n_chunks, want_table, want_
     c_dim = g_out.shape[1]
     p_total = vidx.shape[0]
     acc = np.zeros((n_chunks if want_table else 0, n_rows, c_dim), g_out.dtype)
-    g_bary = np.zeros((p_total if want_bary else 0, 3), g_out.dtype)
+    g_bary = np.empty((p_total if want_bary else 0, 3), g_out.dtype)
     step = (p_total + n_chunks - 1) // n_chunks
     for ch in prange(n_chunks):
+        buf = acc[ch] if want_table else np.zeros((0, c_dim), g_out.dtype)
         for p in range(ch * step, min(p_total, (ch + 1) * step)):
-            for k in range(3):
-                v = vidx[p, k]
-                if want_table:
-                    b = bary[p, k]
-                    for c in range(c_dim):
-                        acc[ch, v, c] += b * g_out[p, c]
-                if want_bary:
-                    s = 0.0
-                    for c in range(c_dim):
-                        s += g_out[p, c] * table[v, c]
-                    g_bary[p, k] = s
+            # the three corners in one loop over channels (one pass over g_out's row)
+            v0, v1, v2 = vidx[p, 0], vidx[p, 1], vidx[p, 2]
+            if want_table:
+                b0, b1, b2 = bary[p, 0], bary[p, 1], bary[p, 2]
+                for c in range(c_dim):
+                    gc = g_out[p, c]
+                    buf[v0, c] += b0 * gc
+                    buf[v1, c] += b1 * gc
+                    buf[v2, c] += b2 * gc
+            if want_bary:
+                s0 = s1 = s2 = 0.0
+                for c in range(c_dim):
+                    gc = g_out[p, c]
+                    s0 += gc * table[v0, c]
+                    s1 += gc * table[v1, c]
+                    s2 += gc * table[v2, c]
+                g_bary[p, 0] = s0
+                g_bary[p, 1] = s1
+                g_bary[p, 2] = s2
     return sum_buffers(acc), g_bary
 
 

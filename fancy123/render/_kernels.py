@@ -176,7 +176,7 @@ def _raster_clipped(zb, ib, fid, clip, n, i0, i1, i2, poly, height, width):
 
 
 @njit(parallel=True, cache=True)
-def raster_parts(clip, scr, front, faces, height, width, n_parts, block):
+def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_rows):
     """Z-buffer every part of the faces of every view into its own buffers.
 
     Args:
@@ -184,13 +184,17 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block):
         n_parts: parts per view; block: faces per round-robin block.
     Returns:
         depth (n_parts, N, H, W) float32 NDC z / w (+inf where the part covers nothing;
-        fragments with z / w > 1 are dropped), tri_id (n_parts, N, H, W) int64 (-1 there).
+        fragments with z / w > 1 are dropped), tri_id (n_parts, N, H, W) int64 (-1 there),
+        and with one part the foreground count of every (view, band of ``band_rows`` rows)
+        (N*B,) (counted while the view is still in cache; ``merge_parts`` does it otherwise).
     """
     n_views = clip.shape[0]
     n_faces = faces.shape[0]
     n_blocks = (n_faces + block - 1) // block
     depth = np.empty((n_parts, n_views, height, width), np.float32)
     tri_id = np.empty((n_parts, n_views, height, width), np.int64)
+    n_bands = (height + band_rows - 1) // band_rows
+    fg_count = np.zeros(n_views * n_bands if n_parts == 1 else 0, np.int64)
     for task in prange(n_parts * n_views):
         n = task // n_parts
         part = task - n * n_parts
@@ -209,7 +213,14 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block):
                                 scr[n, i2, 0], scr[n, i2, 1], scr[n, i2, 2], height, width)
                 elif k_front > 0:
                     _raster_clipped(zb, ib, f, clip, n, i0, i1, i2, poly, height, width)
-    return depth, tri_id
+        if n_parts == 1:
+            for r in range(height):
+                k = 0
+                for c in range(width):
+                    if ib[r, c] >= 0:
+                        k += 1
+                fg_count[n * n_bands + r // band_rows] += k
+    return depth, tri_id, fg_count
 
 
 @njit(parallel=True, cache=True)
@@ -219,30 +230,25 @@ def merge_parts(depth_parts, id_parts, band_rows):
     n_parts, n_views, height, width = depth_parts.shape
     n_bands = (height + band_rows - 1) // band_rows
     fg_count = np.zeros(n_views * n_bands, np.int64)
-    if n_parts == 1:
-        tri_id = id_parts[0]
-        depth = depth_parts[0]
-    else:
-        tri_id = np.empty((n_views, height, width), np.int64)
-        depth = np.empty((n_views, height, width), np.float32)
+    tri_id = np.empty((n_views, height, width), np.int64)
+    depth = np.empty((n_views, height, width), np.float32)
     for task in prange(n_views * n_bands):
         n = task // n_bands
         b = task - n * n_bands
         k = 0
         for r in range(b * band_rows, min(height, (b + 1) * band_rows)):
             for c in range(width):
-                if n_parts > 1:
-                    z = depth_parts[0, n, r, c]
-                    f = id_parts[0, n, r, c]
-                    for p in range(1, n_parts):
-                        zp = depth_parts[p, n, r, c]
-                        fp = id_parts[p, n, r, c]
-                        if zp < z or (zp == z and fp >= 0 and (f < 0 or fp < f)):
-                            z = zp
-                            f = fp
-                    depth[n, r, c] = z
-                    tri_id[n, r, c] = f
-                if tri_id[n, r, c] >= 0:
+                z = depth_parts[0, n, r, c]
+                f = id_parts[0, n, r, c]
+                for p in range(1, n_parts):
+                    zp = depth_parts[p, n, r, c]
+                    fp = id_parts[p, n, r, c]
+                    if zp < z or (zp == z and fp >= 0 and (f < 0 or fp < f)):
+                        z = zp
+                        f = fp
+                depth[n, r, c] = z
+                tri_id[n, r, c] = f
+                if f >= 0:
                     k += 1
         fg_count[task] = k
     return tri_id, depth, fg_count
@@ -373,9 +379,12 @@ def triangle_ids_full(clip: np.ndarray, faces: np.ndarray, height: int, width: i
     n_views = clip.shape[0]
     threads = max(1, numba.get_num_threads())
     scr, front = project_vertices(clip, height, width)
-    depth_p, id_p = raster_parts(clip, scr, front, faces, height, width, parts_per_view(n_views, threads),
-                                 BLOCK_FACES)
-    tri_id, depth, fg_count = merge_parts(depth_p, id_p, band_rows)
+    n_parts = parts_per_view(n_views, threads)
+    depth_p, id_p, fg_count = raster_parts(clip, scr, front, faces, height, width, n_parts, BLOCK_FACES, band_rows)
+    if n_parts == 1:
+        tri_id, depth = id_p[0], depth_p[0]
+    else:
+        tri_id, depth, fg_count = merge_parts(depth_p, id_p, band_rows)
     order = task_order(n_views * ((height + band_rows - 1) // band_rows))
     return tri_id, depth, fg_count, order
 
