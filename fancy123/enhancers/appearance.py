@@ -51,6 +51,7 @@ from tqdm import tqdm
 from ..cameras import Cameras
 from ..components import StageContext, log
 from ..state import InputError, Mesh, State, Views
+from ..sampling import FixedBilinear
 from ..unproject import UnprojectionPlan
 
 DEFAULTS: dict[str, Any] = {
@@ -268,6 +269,16 @@ def _padded(view: torch.Tensor, rank: torch.Tensor, kmax: int, values: torch.Ten
     return out
 
 
+def _barycentric_mix(colors: torch.Tensor, vidx: torch.Tensor, bary: torch.Tensor) -> torch.Tensor:
+    """sum_j bary[p, j] colors[vidx[p, j]]: (V, C), (P, 3), (P, 3) -> (P, C), differentiable
+    w.r.t. ``colors`` (the renderer's fused foreground interpolation on CPU: torch's einsum
+    lowers this to 100k-batch 3x3 matrix products)."""
+    if colors.device.type == "cpu":
+        from ..render._fused import InterpFgFunction
+        return InterpFgFunction.apply(colors, vidx, bary)
+    return (colors.index_select(0, vidx.reshape(-1)).view(*vidx.shape, -1) * bary[..., None]).sum(1)
+
+
 def _sample(table: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
     """Bilinear samples of table (N, C, H, W) at grid (N, 1, K, 2) (normalised) -> (N, K, C)."""
     if grid.shape[2] == 0:
@@ -344,7 +355,9 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
         vidx = _padded(fk, rf, k2, faces[rast.tri_id[fk, fy, fx]], n)       # (N, K2, 3)
         bary = _padded(fk, rf, k2, rast.bary[fk, fy, fx].detach(), n)       # 0 on padding
         fg_ok = _padded(fk, rf, k2, torch.ones_like(fk, dtype=torch.bool), n, False)
-        vidx_flat = vidx.reshape(-1)  # index_select: its backward is a fast index_add
+        vidx_flat = vidx.reshape(-1)
+        vidx_rows = vidx.reshape(-1, 3).contiguous()   # (N*K2, 3) for the fused interpolation
+        bary_rows = bary.reshape(-1, 3).contiguous()
         mesh_n = None
         if use_normals:
             vn = fixed.vertex_normals()
@@ -367,10 +380,12 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
         t_band = table[:, [C_ALPHA]].contiguous()                                # alpha of the alpha term
         pos = torch.cat([pair_pos, fg_pos, band_pos], 1)                      # (N, K, 2) opt px
         sizes = (k1, k2, k3)
-        # the fields are evaluated where full-res dense_field puts these points (align_corners)
-        pos_full = pos * s
-        field_grid = torch.stack([2 * (pos_full[..., 0] - 0.5) / max(w - 1, 1) - 1,
-                                  2 * (pos_full[..., 1] - 0.5) / max(h - 1, 1) - 1], -1)[:, None]
+        # the fields are evaluated where full-res dense_field puts these points (align_corners):
+        # full-res pixel centre (pos * s - 0.5) of (h, w) -> node index (G - 1) / (h - 1) per pixel
+        pos_full = pos * s - 0.5
+        node_pos = torch.stack([pos_full[..., 0] * ((g - 1) / max(w - 1, 1)),
+                                pos_full[..., 1] * ((g - 1) / max(h - 1, 1))], -1)
+        field_at_points = FixedBilinear(node_pos, g)
         image_grid = torch.stack([2 * pos[..., 0] / ow - 1, 2 * pos[..., 1] / oh - 1], -1)[:, None]
         to_norm = torch.tensor([2.0 / w, 2.0 / h], dtype=dt, device=device)  # full-res px -> grid units
         cons = None
@@ -398,9 +413,8 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
     iters = int(p["iterations"])
     for it in tqdm(range(iters + 1), desc="appearance", disable=not progress, leave=False):
         fields = compose()
-        d = F.grid_sample(fields.permute(0, 3, 1, 2), field_grid, mode="bilinear", padding_mode="border",
-                          align_corners=True)[:, :, 0].permute(0, 2, 1)             # (N, K, 2) full-res px
-        g_pair, g_fg, g_band = torch.split(image_grid + d[:, None] * to_norm, sizes, 2)
+        d = field_at_points(fields * to_norm)                                     # (N, K, 2) grid units
+        g_pair, g_fg, g_band = torch.split(image_grid + d[:, None], sizes, 2)
         v_pair, v_fg, v_band = _sample(t_pair, g_pair), _sample(t_fg, g_fg), _sample(t_band, g_band)
         # unprojection of the warped images (the foreground test follows the warps)
         wgt = (pair_w * (v_pair[..., 3].detach() > 0.999).to(dt)).reshape(-1)
@@ -409,8 +423,8 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
             0, pair_v, wgt[:, None] * v_pair[..., :3].reshape(-1, 3))
         colors = colors / wsum.clamp_min(1e-12)[:, None]
         # re-render at the mesh's foreground pixels, where all three corners got a colour
-        rendered = torch.einsum("nkjc,nkj->nkc", colors.index_select(0, vidx_flat).view(*vidx.shape, 3), bary)
-        known = ((wsum[vidx] > 0).all(-1) & fg_ok).to(dt)
+        rendered = _barycentric_mix(colors, vidx_rows, bary_rows).view(*vidx.shape[:2], 3)
+        known = ((wsum > 0).to(dt).index_select(0, vidx_flat).view(vidx.shape).amin(-1) * fg_ok)
         res2 = (rendered - v_fg[..., :3]).square().sum(-1)
         if eps > 0:
             res2 = 2 * eps * ((res2 + eps ** 2).sqrt() - eps)  # Charbonnier: ~r^2 below eps, linear above
