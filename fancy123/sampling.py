@@ -1,122 +1,18 @@
-"""Bilinear sampling of image tables at point lists, with a fused CPU path.
+"""Bilinear lookup of small grids at fixed points, with a fused CPU path.
 
-The appearance enhancer looks up the same few point sets hundreds of times: the offset grids at
-fixed positions (a fixed linear map) and the source images at the warped positions (gradient
-to the positions only). ``torch.nn.functional.grid_sample`` does both, but its CPU backward is
-a general kernel that dominated the enhancer's time; :func:`sample_points` is the same lookup
-(``align_corners=False``, border padding) with a numba forward and backward on CPU tensors, and
-:class:`FixedBilinear` precomputes the four taps of fixed positions once. CUDA tensors use
-``grid_sample`` (tests check both paths agree).
+The appearance enhancer evaluates its offset grids (N, G, G, 2) at the same ~200k points every
+iteration. With ``grid_sample`` that is a general kernel whose CPU backward (a scatter into a
+20 x 20 grid) took a third of the enhancer's time; the lookup is a fixed linear map, so
+:class:`FixedBilinear` computes the four taps and weights once and each call is a gather (numba
+on CPU, ``torch.gather`` elsewhere) with a per-view scatter-add as its backward. (The image
+lookups at the warped points stay with ``grid_sample``: a numba version was no faster.)
 """
 from __future__ import annotations
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from numba import njit, prange
 
-from .render._kernels import divmod_fast
-
-
-@njit(cache=True, inline="always")
-def _taps(x, size):
-    """Border-clamped bilinear taps along one axis of ``size`` samples at index-space x
-    (integers are sample centres): (i0, i1, frac, inside) with inside False where clamped
-    (the gradient is zero there, as in grid_sample)."""
-    inside = True
-    if x <= 0.0:  # grid_sample counts the border itself as outside for the gradient
-        x = 0.0
-        inside = False
-    elif x >= size - 1:
-        x = np.float64(size - 1)
-        inside = False
-    i0 = int(np.floor(x))
-    f = x - i0
-    i1 = min(i0 + 1, size - 1)
-    return i0, i1, f, inside
-
-
-@njit(parallel=True, cache=True)
-def _sample_fwd(table, pos):
-    n_views, c_dim, height, width = table.shape
-    k_total = pos.shape[1]
-    out = np.empty((n_views, k_total, c_dim), table.dtype)
-    inv_k = 1.0 / k_total
-    for t in prange(n_views * k_total):
-        n, k = divmod_fast(t, k_total, inv_k)
-        x0, x1, fx, _ = _taps(np.float64(pos[n, k, 0]), width)
-        y0, y1, fy, _ = _taps(np.float64(pos[n, k, 1]), height)
-        for c in range(c_dim):
-            top = table[n, c, y0, x0] * (1.0 - fx) + table[n, c, y0, x1] * fx
-            bot = table[n, c, y1, x0] * (1.0 - fx) + table[n, c, y1, x1] * fx
-            out[n, k, c] = top * (1.0 - fy) + bot * fy
-    return out
-
-
-@njit(parallel=True, cache=True)
-def _sample_bwd_pos(table, pos, g_out):
-    n_views, c_dim, height, width = table.shape
-    k_total = pos.shape[1]
-    g_pos = np.zeros((n_views, k_total, 2), pos.dtype)
-    inv_k = 1.0 / k_total
-    for t in prange(n_views * k_total):
-        n, k = divmod_fast(t, k_total, inv_k)
-        x0, x1, fx, in_x = _taps(np.float64(pos[n, k, 0]), width)
-        y0, y1, fy, in_y = _taps(np.float64(pos[n, k, 1]), height)
-        gx = 0.0
-        gy = 0.0
-        for c in range(c_dim):
-            g = g_out[n, k, c]
-            if g == 0.0:
-                continue
-            v00, v01 = table[n, c, y0, x0], table[n, c, y0, x1]
-            v10, v11 = table[n, c, y1, x0], table[n, c, y1, x1]
-            gx += g * ((v01 - v00) * (1.0 - fy) + (v11 - v10) * fy)
-            gy += g * ((v10 - v00) * (1.0 - fx) + (v11 - v01) * fx)
-        g_pos[n, k, 0] = gx if in_x else 0.0
-        g_pos[n, k, 1] = gy if in_y else 0.0
-    return g_pos
-
-
-class _SamplePoints(torch.autograd.Function):
-    @staticmethod
-    def forward(ctx, table, pos):
-        t = table.detach().contiguous()
-        p = pos.detach().contiguous()
-        ctx.save_for_backward(t, p)
-        return torch.from_numpy(_sample_fwd(t.numpy(), p.numpy()))
-
-    @staticmethod
-    def backward(ctx, g_out):
-        t, p = ctx.saved_tensors
-        if ctx.needs_input_grad[0]:
-            raise NotImplementedError("sample_points: no gradient w.r.t. the table on the CPU path")
-        g = _sample_bwd_pos(t.numpy(), p.numpy(), g_out.to(t.dtype).contiguous().numpy())
-        return None, torch.from_numpy(g).to(p.dtype)
-
-
-def sample_points(table: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
-    """Bilinear samples of ``table`` at ``pos``, border padding.
-
-    Args:
-        table: (N, C, H, W) values; on CPU no gradient flows into it.
-        pos: (N, K, 2) index-space positions (x = column, y = row; integers are pixel
-            centres, i.e. a pixel-centre coordinate minus 0.5); differentiable.
-    Returns:
-        (N, K, C), as ``grid_sample(..., align_corners=False, padding_mode="border")``.
-    """
-    if table.ndim != 4 or pos.ndim != 3 or pos.shape[0] != table.shape[0] or pos.shape[-1] != 2:
-        raise ValueError(f"sample_points needs table (N, C, H, W) and pos (N, K, 2), got "
-                         f"{tuple(table.shape)} and {tuple(pos.shape)}")
-    n, c, h, w = table.shape
-    if pos.shape[1] == 0:
-        return table.new_zeros(n, 0, c)
-    if table.device.type == "cpu" and not table.requires_grad:
-        return _SamplePoints.apply(table, pos)
-    scale = torch.tensor([2.0 / w, 2.0 / h], dtype=pos.dtype, device=pos.device)
-    grid = ((pos + 0.5) * scale - 1)[:, None]
-    return F.grid_sample(table, grid.to(table.dtype), mode="bilinear", padding_mode="border",
-                         align_corners=False)[:, :, 0].permute(0, 2, 1)
 
 
 @njit(parallel=True, cache=True)
@@ -194,9 +90,15 @@ class FixedBilinear:
 
     def __call__(self, grids: torch.Tensor) -> torch.Tensor:
         """grids (N, G, G, C) -> (N, K, C), differentiable w.r.t. ``grids``."""
+        return self.numba(grids) if grids.device.type == "cpu" else self.gather(grids)
+
+    def numba(self, grids: torch.Tensor) -> torch.Tensor:
+        """The CPU kernel (numba forward and backward)."""
+        return _FixedBilinearFn.apply(grids, self.index, self.weight)
+
+    def gather(self, grids: torch.Tensor) -> torch.Tensor:
+        """The same in torch ops (any device)."""
         n, k = self.shape
-        if grids.device.type == "cpu":
-            return _FixedBilinearFn.apply(grids, self.index, self.weight)
         c = grids.shape[-1]
         flat = grids.reshape(n, -1, c)
         taps = torch.gather(flat, 1, self.index.to(grids.device).view(n, k * 4, 1).expand(-1, -1, c))

@@ -1,42 +1,8 @@
-"""sample_points / FixedBilinear against torch's grid_sample (values and gradients)."""
+"""FixedBilinear against torch's grid_sample (values and gradients), CPU and torch paths."""
 import torch
 import torch.nn.functional as F
 
-from fancy123.sampling import FixedBilinear, sample_points
-
-
-def _grid_sample_ref(table, pos):
-    n, c, h, w = table.shape
-    scale = torch.tensor([2.0 / w, 2.0 / h], dtype=pos.dtype)
-    grid = ((pos + 0.5) * scale - 1)[:, None]
-    return F.grid_sample(table, grid, mode="bilinear", padding_mode="border", align_corners=False)[:, :, 0].permute(0, 2, 1)
-
-
-def test_sample_points_matches_grid_sample_including_the_border():
-    torch.manual_seed(0)
-    table = torch.rand(3, 5, 17, 23, dtype=torch.float64)
-    # inside, on pixel centres, and beyond every border (clamped: zero gradient there)
-    pos = torch.cat([torch.rand(3, 200, 2, dtype=torch.float64) * torch.tensor([22.0, 16.0]),
-                     torch.rand(3, 50, 2, dtype=torch.float64) * 40 - 10,
-                     torch.randint(0, 16, (3, 20, 2)).double()], 1)
-    g_out = torch.rand(3, pos.shape[1], 5, dtype=torch.float64)
-    results = []
-    for fn in (sample_points, _grid_sample_ref):
-        p = pos.clone().requires_grad_()
-        out = fn(table, p)
-        (out * g_out).sum().backward()
-        results.append((out.detach(), p.grad))
-    torch.testing.assert_close(results[0][0], results[1][0], rtol=1e-12, atol=1e-12)
-    # on exact pixel centres the one-sided slope is a convention; compare off them
-    off = (pos.frac() != 0).all(-1, keepdim=True).expand_as(pos)
-    torch.testing.assert_close(results[0][1][off], results[1][1][off], rtol=1e-9, atol=1e-12)
-    assert results[0][1].abs().sum() > 0
-
-
-def test_sample_points_rejects_bad_shapes():
-    import pytest
-    with pytest.raises(ValueError, match="sample_points needs"):
-        sample_points(torch.rand(2, 3, 8, 8), torch.rand(3, 5, 2))
+from fancy123.sampling import FixedBilinear
 
 
 def test_fixed_bilinear_matches_grid_sample_align_corners():
@@ -55,3 +21,19 @@ def test_fixed_bilinear_matches_grid_sample_align_corners():
     g1, = torch.autograd.grad((out * w).sum(), grids)
     g2, = torch.autograd.grad((ref * w).sum(), grids)
     torch.testing.assert_close(g1, g2, rtol=1e-12, atol=1e-12)
+
+
+def test_fixed_bilinear_torch_path_matches_the_numba_path():
+    """The gather path other devices take gives the CPU kernel's values and gradients."""
+    torch.manual_seed(2)
+    g = 5
+    fixed = FixedBilinear(torch.rand(3, 100, 2, dtype=torch.float64) * (g - 1), g)
+    base = torch.rand(3, g, g, 2, dtype=torch.float64)
+    out = []
+    for fn in (fixed.numba, fixed.gather):
+        grids = base.clone().requires_grad_()
+        vals = fn(grids)
+        (vals * torch.arange(vals.numel(), dtype=vals.dtype).view_as(vals)).sum().backward()
+        out.append((vals.detach(), grids.grad))
+    torch.testing.assert_close(out[0][0], out[1][0])
+    torch.testing.assert_close(out[0][1], out[1][1])
