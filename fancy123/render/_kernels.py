@@ -184,7 +184,7 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
         n_parts: parts per view; block: faces per round-robin block.
     Returns:
         depth (n_parts, N, H, W) float32 NDC z / w (+inf where the part covers nothing;
-        fragments with z / w > 1 are dropped), tri_id (n_parts, N, H, W) int64 (-1 there),
+        fragments with z / w > 1 are dropped), tri_id (n_parts, N, H, W) int32 (-1 there),
         and with one part the foreground count of every (view, band of ``band_rows`` rows)
         (N*B,) (counted while the view is still in cache; ``merge_parts`` does it otherwise).
     """
@@ -192,7 +192,7 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
     n_faces = faces.shape[0]
     n_blocks = (n_faces + block - 1) // block
     depth = np.empty((n_parts, n_views, height, width), np.float32)
-    tri_id = np.empty((n_parts, n_views, height, width), np.int64)
+    tri_id = np.empty((n_parts, n_views, height, width), np.int32)
     n_bands = (height + band_rows - 1) // band_rows
     fg_count = np.zeros(n_views * n_bands if n_parts == 1 else 0, np.int64)
     for task in prange(n_parts * n_views):
@@ -226,11 +226,11 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
 @njit(parallel=True, cache=True)
 def merge_parts(depth_parts, id_parts, band_rows):
     """Nearest fragment over the parts (equal depth: lower face id). Returns tri_id (N, H, W)
-    int64, depth (N, H, W) float32 and the foreground count of every (view, band) (N*B,)."""
+    int32, depth (N, H, W) float32 and the foreground count of every (view, band) (N*B,)."""
     n_parts, n_views, height, width = depth_parts.shape
     n_bands = (height + band_rows - 1) // band_rows
     fg_count = np.zeros(n_views * n_bands, np.int64)
-    tri_id = np.empty((n_views, height, width), np.int64)
+    tri_id = np.empty((n_views, height, width), np.int32)
     depth = np.empty((n_views, height, width), np.float32)
     for task in prange(n_views * n_bands):
         n = task // n_bands
@@ -373,7 +373,7 @@ def parts_per_view(n_views: int, n_threads: int) -> int:
 
 
 def triangle_ids_full(clip: np.ndarray, faces: np.ndarray, height: int, width: int, band_rows: int = 8):
-    """Id search: (tri_id (N, H, W) int64, depth (N, H, W) float32, fg_count (N*B,), order) for
+    """Id search: (tri_id (N, H, W) int32, depth (N, H, W) float32, fg_count (N*B,), order) for
     float32 clip (N, V, 4), int32 faces (F, 3); ``order`` is the band-task permutation
     ``compact_bary`` takes."""
     n_views = clip.shape[0]
@@ -390,6 +390,6 @@ def triangle_ids_full(clip: np.ndarray, faces: np.ndarray, height: int, width: i
 
 
 def triangle_ids(clip: np.ndarray, faces: np.ndarray, height: int, width: int, band_rows: int = 8):
-    """(tri_id (N, H, W) int64, depth (N, H, W) float32) for float32 clip (N, V, 4), int32 faces (F, 3)."""
+    """(tri_id (N, H, W) int32, depth (N, H, W) float32) for float32 clip (N, V, 4), int32 faces (F, 3)."""
     tri_id, depth, _, _ = triangle_ids_full(clip, faces, height, width, band_rows)
     return tri_id, depth

@@ -112,7 +112,7 @@ def find_edge_crossings(rast: Raster, faces: torch.Tensor) -> EdgeCrossings:
     """Search the silhouette edges between adjacent pixels of ``rast`` (not differentiable):
     a numba kernel for CPU rasters, vectorised torch otherwise."""
     from . import raster as _raster
-    if rast.tri_id.device.type == "cpu" and _raster.FUSED:
+    if rast._fg_pix.device.type == "cpu" and _raster.FUSED:
         return _find_edge_crossings_cpu(rast, faces)
     return _find_edge_crossings_torch(rast, faces)
 
@@ -123,7 +123,7 @@ def _find_edge_crossings_cpu(rast: Raster, faces: torch.Tensor) -> EdgeCrossings
     clip = rast._clip.contiguous().numpy()
     f_np = faces.to(torch.int64).cpu().numpy()
     sil = silhouette_masks(clip, f_np, nbr)
-    tri_id = rast.tri_id.numpy()
+    tri_id = rast.ids_for_kernels
     entries, count = edge_search_mark(tri_id, rast._depth.numpy(), clip, f_np, sil, _W_EPS)
     out = [torch.from_numpy(a) for a in edge_search_fill(entries, count, tri_id, rast._fg_pix.numpy(), f_np,
                                                          rast.num_vertices)]

@@ -104,7 +104,10 @@ class Raster:
 
     def __init__(self, tri_id: torch.Tensor, depth: torch.Tensor, fg_pix: torch.Tensor, fg_face: torch.Tensor,
                  fg_bary: torch.Tensor, fg_zndc: torch.Tensor, faces: torch.Tensor, clip: torch.Tensor):
-        self.tri_id = tri_id
+        """``tri_id``: (N, H, W) integer ids, int64, or int32 as the CPU id search writes them
+        (half the memory traffic for the kernels that read them; ``tri_id`` converts on access)."""
+        self._tri_id = tri_id
+        self._tri_id64: torch.Tensor | None = tri_id if tri_id.dtype == torch.int64 else None
         self.resolution = (int(tri_id.shape[1]), int(tri_id.shape[2]))
         self.num_views = int(tri_id.shape[0])
         self.num_vertices = int(clip.shape[1])
@@ -140,8 +143,19 @@ class Raster:
         return self._pix_row
 
     @property
+    def tri_id(self) -> torch.Tensor:
+        if self._tri_id64 is None:
+            self._tri_id64 = self._tri_id.to(torch.int64)
+        return self._tri_id64
+
+    @property
+    def ids_for_kernels(self) -> np.ndarray:
+        """The (N, H, W) id image as a numpy array in its stored dtype (CPU rasters)."""
+        return self._tri_id.numpy()
+
+    @property
     def mask(self) -> torch.Tensor:
-        return self.tri_id >= 0
+        return self._tri_id >= 0
 
     @property
     def bary(self) -> torch.Tensor:
@@ -201,7 +215,7 @@ def rasterize(clip: torch.Tensor, faces: torch.Tensor, resolution: int | tuple[i
     fused = device.type == "cpu" and FUSED
     table = clip.reshape(n * v, 4)
     if n_faces == 0 or n == 0:
-        ids = np.full((n, h, w), -1, np.int64)
+        ids = np.full((n, h, w), -1, np.int32)
         depth = np.full((n, h, w), np.inf, np.float32)
         fg_pix_np = np.zeros(0, np.int64)
         fg_face_np = np.zeros(0, np.int64)

@@ -33,7 +33,7 @@ def shade_colors(mesh: Mesh, rast, renderer=None) -> torch.Tensor:
         return r.interpolate(mesh.vertex_colors, rast, mesh.faces)
     if mesh.uv is not None and mesh.texture is not None:
         return r.texture(mesh.texture, r.interpolate(mesh.uv, rast, mesh.faces))
-    n, (h, w) = len(rast.tri_id), rast.tri_id.shape[1:]
+    n, (h, w) = rast.num_views, rast.resolution
     return torch.full((n, h, w, 3), UNTEXTURED_GREY, dtype=mesh.vertices.dtype, device=mesh.device)
 
 
