@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from numba import njit, prange
 
-from ._kernels import bary_at, pixel_row_col
+from ._kernels import bary_at, edge_rows, pixel_row_col
 
 
 def _chunks(p: int) -> int:
@@ -89,12 +89,7 @@ def _bary_bwd(table, corner, fg_pix, height, width, bary, zndc, g_bary, g_zndc, 
             px = (2.0 * col + 1.0) * inv_w - 1.0
             py = 1.0 - (2.0 * row + 1.0) / height
             i0, i1, i2 = corner[p, 0], corner[p, 1], corner[p, 2]
-            a0 = table[i0, 0] - px * table[i0, 3]
-            a1 = table[i1, 0] - px * table[i1, 3]
-            a2 = table[i2, 0] - px * table[i2, 3]
-            d0 = table[i0, 1] - py * table[i0, 3]
-            d1 = table[i1, 1] - py * table[i1, 3]
-            d2 = table[i2, 1] - py * table[i2, 3]
+            a0, a1, a2, d0, d1, d2 = edge_rows(table, i0, i1, i2, px, py)
             s = (a1 * d2 - a2 * d1) + (a2 * d0 - a0 * d2) + (a0 * d1 - a1 * d0)
             if abs(s) <= 1e-30:
                 continue

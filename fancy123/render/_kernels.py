@@ -278,17 +278,20 @@ def pixel_row_col(pix, height, width):
 
 
 @njit(cache=True, inline="always")
+def edge_rows(table, i0, i1, i2, px, py):
+    """The rows ``a = x - px w`` and ``d = y - py w`` of the three corners (clip table rows
+    i0, i1, i2) whose cross product gives the unnormalised barycentrics at NDC (px, py)."""
+    return (table[i0, 0] - px * table[i0, 3], table[i1, 0] - px * table[i1, 3], table[i2, 0] - px * table[i2, 3],
+            table[i0, 1] - py * table[i0, 3], table[i1, 1] - py * table[i1, 3], table[i2, 1] - py * table[i2, 3])
+
+
+@njit(cache=True, inline="always")
 def bary_at(table, i0, i1, i2, row, col, height, width):
     """Perspective-correct barycentrics and NDC depth of the pixel (row, col) on the triangle
     of table rows i0, i1, i2 (clip coordinates); see ``raster.perspective_barycentrics``."""
     px = (2.0 * col + 1.0) * (1.0 / width) - 1.0
     py = 1.0 - (2.0 * row + 1.0) * (1.0 / height)
-    a0 = table[i0, 0] - px * table[i0, 3]
-    a1 = table[i1, 0] - px * table[i1, 3]
-    a2 = table[i2, 0] - px * table[i2, 3]
-    d0 = table[i0, 1] - py * table[i0, 3]
-    d1 = table[i1, 1] - py * table[i1, 3]
-    d2 = table[i2, 1] - py * table[i2, 3]
+    a0, a1, a2, d0, d1, d2 = edge_rows(table, i0, i1, i2, px, py)
     u0 = a1 * d2 - a2 * d1
     u1 = a2 * d0 - a0 * d2
     u2 = a0 * d1 - a1 * d0
