@@ -137,8 +137,11 @@ def _raster_tri(zb, ib, fid, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width)
             w2 = a2 - e2y * (px - x0)
             if min(w0 - b0, min(w1 - b1, w2 - b2)) >= 0.0:
                 z = zy + (px - x0) * dzx
-                if z < zb[r, c] and z <= 1.0:
-                    zb[r, c] = z
+                # compare at the stored precision: an exact depth tie (coplanar duplicate
+                # faces) keeps the earlier face, as the merge of parts does
+                z32 = np.float32(z)
+                if z32 < zb[r, c] and z <= 1.0:
+                    zb[r, c] = z32
                     ib[r, c] = fid
 
 

@@ -193,3 +193,27 @@ def test_numba_texture_lookup_matches_texture():
     for boundary in ("wrap", "clamp"):
         got = torch.from_numpy(texture_bilinear(tex.numpy(), uv.numpy(), boundary == "wrap"))
         assert torch.allclose(got, texture(tex, uv, boundary), atol=1e-12)
+
+
+def test_ids_do_not_depend_on_how_faces_are_split_over_threads(example_object):
+    """One part per view and several parts merged give the same id image, also where
+    coplanar duplicate faces tie in depth (the lower face id wins, as in face order)."""
+    import numpy as np
+    from fancy123.io.mesh import load_gso_object
+    from fancy123.render import _kernels
+    mesh = load_gso_object(example_object)
+    faces = torch.cat([mesh.faces, mesh.faces.flip(0)])  # every face twice: exact depth ties
+    cams = Cameras.from_orbit([20.0], [30.0], 4.0, 96, fov_y_deg=30.0)
+    clip = cams.to_clip(mesh.vertices).numpy()
+    f32 = faces.to(torch.int32).numpy()
+    scr, front = _kernels.project_vertices(clip, 96, 96)
+    results = []
+    for parts in (1, 2, 3):
+        depth_p, id_p, _ = _kernels.raster_parts(clip, scr, front, f32, 96, 96, parts, 64, 8)
+        ids = id_p[0] if parts == 1 else _kernels.merge_parts(depth_p, id_p, 8)[0]
+        results.append(np.asarray(ids[0]))
+    fg = results[0] >= 0
+    assert fg.sum() > 1000
+    assert (results[0][fg] < mesh.num_faces).all()  # ties go to the first copy
+    for other in results[1:]:
+        np.testing.assert_array_equal(other, results[0])
