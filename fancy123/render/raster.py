@@ -14,7 +14,7 @@ import torch
 from . import _kernels
 from ._fused import BaryFunction
 
-BAND_ROWS = 8  # rows per binning band: enough bands per view to keep both cores busy
+BAND_ROWS = 8  # rows per task of the merge and compaction passes: enough tasks to keep both cores busy
 FUSED = True   # CPU tensors use the fused numba kernels (False: the plain torch path CUDA uses)
 
 
