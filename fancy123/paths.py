@@ -23,3 +23,19 @@ def weights_dir() -> Path | None:
     """Folder with network weights (LPIPS ...): ``$FANCY123_WEIGHTS_DIR``, else ``../shared/weights``."""
     env = os.environ.get("FANCY123_WEIGHTS_DIR")
     return Path(env) if env else _shared_default("weights")
+
+
+def weight_file(name: str, explicit: str | os.PathLike | None = None, what: str = "weights") -> Path | None:
+    """A network weight file: ``explicit`` when given (which must exist), else ``name`` in
+    :func:`weights_dir`, else None (the caller says how to get it).
+
+    Raises:
+        FileNotFoundError: ``explicit`` was given but is not a file.
+    """
+    if explicit is not None:
+        p = Path(explicit)
+        if not p.is_file():
+            raise FileNotFoundError(f"{what} not found: {p} does not exist")
+        return p
+    root = weights_dir()
+    return root / name if root is not None and (root / name).is_file() else None

@@ -119,14 +119,10 @@ def resolve_weights(net: str = "alex", weights_path: str | os.PathLike | None = 
     """
     if net not in _SPECS:
         raise ValueError(f"unknown LPIPS net {net!r}: use 'alex' or 'vgg'")
-    if weights_path is not None:
-        p = Path(weights_path)
-        if not p.is_file():
-            raise FileNotFoundError(f"LPIPS weights not found: {p} does not exist")
-        return p
+    found = paths.weight_file(_FILES[net], weights_path, "LPIPS weights")
+    if found is not None:
+        return found
     wdir = paths.weights_dir()
-    if wdir is not None and (wdir / _FILES[net]).is_file():
-        return wdir / _FILES[net]
     pkg = _lpips_package_dir()
     if pkg is not None and (pkg / "weights" / "v0.1" / f"{net}.pth").is_file():
         for d in _torch_hub_checkpoints():

@@ -85,14 +85,10 @@ def fid_from_features(feat1: np.ndarray | torch.Tensor, feat2: np.ndarray | torc
 
 def resolve_inception(weights_path: str | os.PathLike | None = None) -> Path:
     """The TorchScript Inception file: ``weights_path`` or ``weights_dir()/inception-2015-12-05.pt``."""
-    if weights_path is not None:
-        p = Path(weights_path)
-        if not p.is_file():
-            raise FileNotFoundError(f"weights not found: {p} does not exist")
-        return p
+    found = paths.weight_file(INCEPTION_FILE, weights_path)
+    if found is not None:
+        return found
     root = paths.weights_dir()
-    if root is not None and (root / INCEPTION_FILE).is_file():
-        return root / INCEPTION_FILE
     if root is not None and (root / PYTORCH_FID_FILE).is_file():
         raise FileNotFoundError(
             f"weights not found: {root / PYTORCH_FID_FILE} is pytorch-fid's state dict, which needs torchvision's "
