@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import torch
 
-from ._fused import InterpolateFunction
-from .raster import Raster
+from ._fused import InterpFgFunction
+from .raster import Raster, face_index_range
 
 
 def _table_and_index(attr: torch.Tensor, rast: Raster, faces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -22,15 +22,20 @@ def _table_and_index(attr: torch.Tensor, rast: Raster, faces: torch.Tensor) -> t
         vidx = rast.corner_index(faces) + (rast._fg_view * num_v)[:, None]
     else:
         raise ValueError(f"attr must be (V, C) or (N, V, C), got {tuple(attr.shape)}")
-    if faces.numel() and int(faces.max()) >= num_v:
-        raise ValueError(f"faces index vertex {int(faces.max())} but attr has {num_v} vertices")
+    if faces.numel():
+        hi = face_index_range(faces)[1]  # cached per faces tensor: this runs every render
+        if hi >= num_v:
+            raise ValueError(f"faces index vertex {hi} but attr has {num_v} vertices")
     return table, vidx
 
 
 def interpolate_fg(attr: torch.Tensor, rast: Raster, faces: torch.Tensor) -> torch.Tensor:
     """Attributes at the foreground pixels only: (P, C), in the order of ``rast``'s sparse
-    form (plain torch; works on any device). Args: as :func:`interpolate`."""
+    form (a fused numba kernel on CPU, torch ops on other devices). Args: as :func:`interpolate`."""
+    from . import raster as _raster
     table, vidx = _table_and_index(attr, rast, faces)
+    if attr.device.type == "cpu" and _raster.FUSED and rast._fg_pix.device.type == "cpu":
+        return InterpFgFunction.apply(table, vidx, rast._fg_bary)
     bary = rast._fg_bary.to(attr.dtype)
     corners = table[vidx.reshape(-1)].view(-1, 3, table.shape[-1])  # (P, 3, C)
     return torch.einsum("pkc,pk->pc", corners, bary)
@@ -48,12 +53,6 @@ def interpolate(attr: torch.Tensor, rast: Raster, faces: torch.Tensor) -> torch.
         (N, H, W, C), zeros on background; differentiable w.r.t. ``attr`` and, through the
         barycentrics, the clip coordinates.
     """
-    from . import raster as _raster
-    if attr.device.type == "cpu" and _raster.FUSED and rast._fg_pix.device.type == "cpu":
-        table, vidx = _table_and_index(attr, rast, faces)
-        n, (h, w) = rast.num_views, rast.resolution
-        out = InterpolateFunction.apply(table, vidx, rast._fg_bary, rast._fg_pix, n * h * w)
-        return out.view(n, h, w, table.shape[-1])
     return rast.scatter(interpolate_fg(attr, rast, faces))
 
 

@@ -29,7 +29,7 @@ def check_clip_faces(clip: torch.Tensor, faces: torch.Tensor) -> None:
     if faces.dtype.is_floating_point:
         raise ValueError(f"faces must be integer, got {faces.dtype}")
     if faces.numel():
-        lo, hi = _face_index_range(faces)
+        lo, hi = face_index_range(faces)
         if lo < 0 or hi >= clip.shape[1]:
             raise ValueError(f"face indices out of range [0, {clip.shape[1]}) (min {lo}, max {hi})")
 
@@ -37,7 +37,7 @@ def check_clip_faces(clip: torch.Tensor, faces: torch.Tensor) -> None:
 _RANGE_CACHE: list = []
 
 
-def _face_index_range(faces: torch.Tensor) -> tuple[int, int]:
+def face_index_range(faces: torch.Tensor) -> tuple[int, int]:
     """(min, max) of ``faces``, remembered for the last tensor (the same faces are rendered
     hundreds of times by an optimisation loop; holding it keeps its storage from being reused)."""
     if _RANGE_CACHE and _RANGE_CACHE[0] is faces and _RANGE_CACHE[1] == faces._version:

@@ -71,12 +71,11 @@ def _fused(r, clip: torch.Tensor) -> bool:
 
 def _shade_fg(mesh: Mesh, rast, dtype) -> torch.Tensor:
     """Surface colour at the foreground pixels only (P, 3), as :func:`shade_colors`."""
-    from ._fused import InterpFgFunction
+    from .ops import interpolate_fg, texture
     if mesh.vertex_colors is not None:
-        return InterpFgFunction.apply(mesh.vertex_colors.to(dtype), rast.corner_index(mesh.faces), rast._fg_bary)
+        return interpolate_fg(mesh.vertex_colors.to(dtype), rast, mesh.faces)
     if mesh.uv is not None and mesh.texture is not None:
-        from .ops import texture
-        uv = InterpFgFunction.apply(mesh.uv, rast.corner_index(mesh.faces), rast._fg_bary)
+        uv = interpolate_fg(mesh.uv, rast, mesh.faces)
         if torch.is_grad_enabled() and (uv.requires_grad or mesh.texture.requires_grad):
             return texture(mesh.texture, uv).to(dtype)
         from ._fused import texture_bilinear
@@ -93,8 +92,6 @@ def _render_rgba_fused(mesh: Mesh, clip: torch.Tensor, rast, background, antiali
     from .antialias import crossing_fraction, edge_crossings
     dtype = clip.dtype
     n, (h, w) = rast.num_views, rast.resolution
-    if mesh.faces.numel() and int(mesh.faces.max()) >= mesh.num_vertices:
-        raise ValueError(f"faces index vertex {int(mesh.faces.max())} but the mesh has {mesh.num_vertices} vertices")
     fg = _shade_fg(mesh, rast, dtype)
     bg = torch.as_tensor(background, dtype=dtype)
     if antialias:
