@@ -290,8 +290,7 @@ def edge_search_fill(entries, count, tri_id, fg_pix, faces, num_v):
     n_rows = n_views * height
     p_total = fg_pix.shape[0]
     off = np.zeros(n_rows + 1, np.int64)
-    for i in range(n_rows):
-        off[i + 1] = off[i] + count[i]
+    off[1:] = np.cumsum(count)
     q_total = off[n_rows]
     near_o = np.empty(q_total, np.int64)
     far_o = np.empty(q_total, np.int64)

@@ -319,8 +319,7 @@ def compact_bary(tri_id, fg_count, faces, num_v, table, band_rows, order, with_b
     n_bands = (height + band_rows - 1) // band_rows
     n_tasks = n_views * n_bands
     off = np.zeros(n_tasks + 1, np.int64)
-    for i in range(n_tasks):
-        off[i + 1] = off[i] + fg_count[i]
+    off[1:] = np.cumsum(fg_count)
     p_total = off[n_tasks]
     fg_pix = np.empty(p_total, np.int64)
     fg_face = np.empty(p_total, np.int64)
