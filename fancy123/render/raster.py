@@ -122,7 +122,6 @@ class Raster:
         self._bary_dense: torch.Tensor | None = None
         self._zndc_dense: torch.Tensor | None = None
         self.aa_cache = None         # filled by antialias
-        self._pix_row: torch.Tensor | None = None
         self._fg_view_t: torch.Tensor | None = None
 
     @property
@@ -131,16 +130,6 @@ class Raster:
         if self._fg_view_t is None:
             self._fg_view_t = self._fg_pix // (self.resolution[0] * self.resolution[1])
         return self._fg_view_t
-
-    @property
-    def pix_row(self) -> torch.Tensor:
-        """(N*H*W,) int64: each pixel's row in the sparse foreground form, -1 on background."""
-        if self._pix_row is None:
-            n, (h, w) = self.num_views, self.resolution
-            pr = torch.full((n * h * w,), -1, dtype=torch.int64, device=self._fg_pix.device)
-            pr[self._fg_pix] = torch.arange(self._fg_pix.shape[0], device=pr.device)
-            self._pix_row = pr
-        return self._pix_row
 
     @property
     def tri_id(self) -> torch.Tensor:

@@ -97,11 +97,7 @@ def _render_rgba_fused(mesh: Mesh, clip: torch.Tensor, rast, background, antiali
     if antialias:
         ec = edge_crossings(rast, mesh.faces)
         t = crossing_fraction(ec, clip, (h, w)).to(dtype)
-        near, far = ec.near, ec.far
-        if ec.near_fg is not None:
-            near_fg, far_fg = ec.near_fg, ec.far_fg
-        else:
-            near_fg, far_fg = rast.pix_row[near], rast.pix_row[far]
+        near, far, near_fg, far_fg = ec.near, ec.far, ec.near_fg, ec.far_fg  # the CPU search fills the rows
     else:
         t = torch.zeros(0, dtype=dtype)
         near = far = near_fg = far_fg = torch.zeros(0, dtype=torch.int64)
