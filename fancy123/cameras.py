@@ -193,6 +193,9 @@ class Cameras:
         """World points (P, 3) or (N, P, 3) -> homogeneous clip coordinates (N, P, 4)."""
         m = self.full_matrix
         n = len(self)
+        if points.ndim == 2 and points.device.type == "cpu" and m.dtype == points.dtype:
+            from .render._fused import TransformFunction
+            return TransformFunction.apply(m, points)
         if points.ndim == 2:
             # one GEMM for all views, x @ M[:3]^T + M[3] (no [x, 1] concatenation, no per-view
             # copies of the points): (P, 3) @ (3, N*4) -> (P, N, 4) -> (N, P, 4)

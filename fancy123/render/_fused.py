@@ -20,6 +20,62 @@ def _chunks(p: int) -> int:
     return max(1, min(numba.get_num_threads(), p // 4096 + 1))
 
 
+# ----------------------------------------------------------------------------- clip coordinates
+@njit(parallel=True, cache=True)
+def _transform_fwd(matrices, points):
+    """(N, 4, 4) @ [points (P, 3), 1] -> (N, P, 4)."""
+    n_views, n_pts = matrices.shape[0], points.shape[0]
+    out = np.empty((n_views, n_pts, 4), points.dtype)
+    for p in prange(n_pts):
+        x, y, z = points[p, 0], points[p, 1], points[p, 2]
+        for n in range(n_views):
+            for c in range(4):
+                out[n, p, c] = matrices[n, c, 0] * x + matrices[n, c, 1] * y + matrices[n, c, 2] * z + matrices[n, c, 3]
+    return out
+
+
+@njit(parallel=True, cache=True)
+def _transform_bwd_points(matrices, g_out):
+    """Gradient (P, 3) of :func:`_transform_fwd` w.r.t. the points for g_out (N, P, 4)."""
+    n_views, n_pts = g_out.shape[0], g_out.shape[1]
+    g = np.zeros((n_pts, 3), g_out.dtype)
+    for p in prange(n_pts):
+        # accumulated in the output (its dtype): float64 accumulators would convert every term
+        for n in range(n_views):
+            for c in range(4):
+                gc = g_out[n, p, c]
+                g[p, 0] += gc * matrices[n, c, 0]
+                g[p, 1] += gc * matrices[n, c, 1]
+                g[p, 2] += gc * matrices[n, c, 2]
+    return g
+
+
+class TransformFunction(torch.autograd.Function):
+    """Homogeneous points for every matrix: (N, 4, 4), (P, 3) -> (N, P, 4), contiguous.
+
+    torch's GEMM for this tall, three-deep product (plus the transpose to (N, P, 4)) takes
+    about ten times as long on two cores as this loop does."""
+
+    @staticmethod
+    def forward(ctx, matrices, points):
+        m = matrices.detach().contiguous()
+        x = points.detach().contiguous()
+        ctx.save_for_backward(m, x)
+        return torch.from_numpy(_transform_fwd(m.numpy(), x.numpy()))
+
+    @staticmethod
+    def backward(ctx, g_out):
+        m, x = ctx.saved_tensors
+        g = g_out.contiguous()
+        g_m = g_x = None
+        if ctx.needs_input_grad[1]:
+            g_x = torch.from_numpy(_transform_bwd_points(m.numpy(), g.numpy()))
+        if ctx.needs_input_grad[0]:  # camera optimisation: sum_p g[n, p, c] [x_p, 1]_k
+            xh = torch.cat([x, torch.ones_like(x[:, :1])], 1)
+            g_m = torch.einsum("npc,pk->nck", g, xh)
+        return g_m, g_x
+
+
 # ----------------------------------------------------------------------------- barycentrics
 @njit(parallel=True, cache=True)
 def _bary_fwd(table, corner, fg_pix, height, width):
@@ -48,99 +104,125 @@ def sum_buffers(acc):
     return out
 
 
-def view_chunks(fg_pix: np.ndarray, n_views: int, pix_per_view: int) -> tuple[np.ndarray, bool]:
-    """Chunk boundaries (K + 1,) into the sorted foreground list for the backward scatters.
+def pixel_chunks(fg_pix: np.ndarray, pix_per_view: int, num_v: int, n_chunks: int | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Even split of the sorted foreground list into chunks for the backward scatters.
 
-    With at least as many views as threads the chunks end at view boundaries: the rows of a
-    per-view table (n * V + v) that two chunks write are then disjoint, so they share one
-    output (``shared`` True) and need no private buffers to sum. Otherwise the pixels are
-    split evenly and every chunk accumulates privately."""
-    threads = max(1, numba.get_num_threads())
+    Chunks get equal pixel counts (views differ a lot in coverage, so whole-view chunks leave a
+    thread idle). Rows of a per-view table (n * V + v) are written by one chunk only, except in
+    a view where a chunk starts inside the view before it ends: that chunk writes that view's
+    rows to a private (V, 4) buffer, added afterwards.
+
+    Returns bounds (K + 1,) int64, priv_view (K,) int64 (the view a chunk writes privately, -1
+    for none) and priv_end (K,) int64 (where its private part of the pixels ends)."""
     p_total = fg_pix.shape[0]
-    if n_views >= threads and n_views > 1:
-        starts = np.searchsorted(fg_pix, np.arange(n_views + 1) * pix_per_view)
-        k = min(threads, n_views)
-        # group whole views into k chunks of about equal pixel count
-        cuts = np.searchsorted(starts, np.linspace(0, p_total, k + 1)[1:-1])
-        bounds = np.unique(np.concatenate([[0], starts[np.clip(cuts, 0, n_views)], [p_total]]))
-        return bounds.astype(np.int64), True
-    k = max(1, min(threads, p_total // 4096 + 1))
-    return np.linspace(0, p_total, k + 1).astype(np.int64), False
+    k = n_chunks or max(1, min(numba.get_num_threads(), p_total // 4096 + 1))
+    bounds = np.linspace(0, p_total, k + 1).astype(np.int64)
+    priv_view = np.full(k, -1, np.int64)
+    priv_end = bounds[:-1].copy()
+    for ch in range(1, k):
+        lo = bounds[ch]
+        if lo >= bounds[ch + 1]:
+            continue
+        view = int(fg_pix[lo]) // pix_per_view
+        if int(fg_pix[lo - 1]) // pix_per_view == view:  # the previous chunk writes this view too
+            priv_view[ch] = view
+            priv_end[ch] = min(int(bounds[ch + 1]), int(np.searchsorted(fg_pix, (view + 1) * pix_per_view)))
+    return bounds, priv_view, priv_end
 
 
 @njit(parallel=True, cache=True)
-def _bary_bwd(table, corner, fg_pix, height, width, bary, zndc, g_bary, g_zndc, bounds, shared):
+def _bary_bwd(table, corner, fg_pix, height, width, bary, zndc, g_bary, g_zndc, has_gz,
+              bounds, priv_view, priv_end, num_v):
+    """Gradient (M, 4) of :func:`_bary_fwd` w.r.t. table for upstream g_bary (P, 3) and, when
+    ``has_gz``, g_zndc (P,); chunks and private views as :func:`pixel_chunks` gives them."""
     n_chunks = bounds.shape[0] - 1
     out = np.zeros((table.shape[0], 4), table.dtype)
-    acc = np.zeros((0 if shared else n_chunks, table.shape[0], 4), table.dtype)
+    priv = np.zeros((n_chunks, num_v, 4), table.dtype)
     inv_w = 1.0 / width
     for ch in prange(n_chunks):
-        buf = out if shared else acc[ch]
-        prev = -1
-        row = col = 0
-        for p in range(bounds[ch], bounds[ch + 1]):
-            pix = fg_pix[p]
-            # foreground pixels are sorted: step along the row, a division only per new row
-            if prev >= 0 and pix - prev < width - col:
-                col += pix - prev
+        for seg in range(2):  # the chunk's private part (if any), then the rest
+            if seg == 0:
+                if priv_view[ch] < 0:
+                    continue
+                lo, hi = bounds[ch], priv_end[ch]
+                buf = priv[ch]
+                off = priv_view[ch] * num_v
             else:
-                row, col = pixel_row_col(pix, height, width)
-            prev = pix
-            px = (2.0 * col + 1.0) * inv_w - 1.0
-            py = 1.0 - (2.0 * row + 1.0) / height
-            i0, i1, i2 = corner[p, 0], corner[p, 1], corner[p, 2]
-            a0, a1, a2, d0, d1, d2 = edge_rows(table, i0, i1, i2, px, py)
-            s = (a1 * d2 - a2 * d1) + (a2 * d0 - a0 * d2) + (a0 * d1 - a1 * d0)
-            if abs(s) <= 1e-30:
-                continue
-            b0, b1, b2 = bary[p, 0], bary[p, 1], bary[p, 2]
-            gb0, gb1, gb2 = g_bary[p, 0], g_bary[p, 1], g_bary[p, 2]
-            gz = g_zndc[p]
-            if gz != 0.0:
-                w = b0 * table[i0, 3] + b1 * table[i1, 3] + b2 * table[i2, 3]
-                if abs(w) > 1e-12:
-                    # zndc = sum b z / sum b w
-                    zn = zndc[p]
-                    q = gz / w
-                    gb0 += q * (table[i0, 2] - zn * table[i0, 3])
-                    gb1 += q * (table[i1, 2] - zn * table[i1, 3])
-                    gb2 += q * (table[i2, 2] - zn * table[i2, 3])
-                    buf[i0, 2] += q * b0
-                    buf[i1, 2] += q * b1
-                    buf[i2, 2] += q * b2
-                    buf[i0, 3] -= q * zn * b0
-                    buf[i1, 3] -= q * zn * b1
-                    buf[i2, 3] -= q * zn * b2
-            # b = u / sum(u)
-            dot = gb0 * b0 + gb1 * b1 + gb2 * b2
-            inv_s = 1.0 / s
-            gu0, gu1, gu2 = (gb0 - dot) * inv_s, (gb1 - dot) * inv_s, (gb2 - dot) * inv_s
-            # u = a x d  ->  g_a = d x g_u, g_d = g_u x a
-            ga0 = d1 * gu2 - d2 * gu1
-            ga1 = d2 * gu0 - d0 * gu2
-            ga2 = d0 * gu1 - d1 * gu0
-            gd0 = gu1 * a2 - gu2 * a1
-            gd1 = gu2 * a0 - gu0 * a2
-            gd2 = gu0 * a1 - gu1 * a0
-            buf[i0, 0] += ga0
-            buf[i1, 0] += ga1
-            buf[i2, 0] += ga2
-            buf[i0, 1] += gd0
-            buf[i1, 1] += gd1
-            buf[i2, 1] += gd2
-            buf[i0, 3] -= px * ga0 + py * gd0
-            buf[i1, 3] -= px * ga1 + py * gd1
-            buf[i2, 3] -= px * ga2 + py * gd2
-    if shared:
-        return out
-    return sum_buffers(acc)
+                lo, hi = priv_end[ch], bounds[ch + 1]
+                buf = out
+                off = 0
+            prev = -1
+            row = col = 0
+            for p in range(lo, hi):
+                pix = fg_pix[p]
+                # foreground pixels are sorted: step along the row, a division only per new row
+                if prev >= 0 and pix - prev < width - col:
+                    col += pix - prev
+                else:
+                    row, col = pixel_row_col(pix, height, width)
+                prev = pix
+                px = (2.0 * col + 1.0) * inv_w - 1.0
+                py = 1.0 - (2.0 * row + 1.0) / height
+                i0, i1, i2 = corner[p, 0], corner[p, 1], corner[p, 2]
+                a0, a1, a2, d0, d1, d2 = edge_rows(table, i0, i1, i2, px, py)
+                s = (a1 * d2 - a2 * d1) + (a2 * d0 - a0 * d2) + (a0 * d1 - a1 * d0)
+                if abs(s) <= 1e-30:
+                    continue
+                j0, j1, j2 = i0 - off, i1 - off, i2 - off
+                b0, b1, b2 = bary[p, 0], bary[p, 1], bary[p, 2]
+                gb0, gb1, gb2 = g_bary[p, 0], g_bary[p, 1], g_bary[p, 2]
+                gz = g_zndc[p] if has_gz else 0.0
+                if gz != 0.0:
+                    w = b0 * table[i0, 3] + b1 * table[i1, 3] + b2 * table[i2, 3]
+                    if abs(w) > 1e-12:
+                        # zndc = sum b z / sum b w
+                        zn = zndc[p]
+                        q = gz / w
+                        gb0 += q * (table[i0, 2] - zn * table[i0, 3])
+                        gb1 += q * (table[i1, 2] - zn * table[i1, 3])
+                        gb2 += q * (table[i2, 2] - zn * table[i2, 3])
+                        buf[j0, 2] += q * b0
+                        buf[j1, 2] += q * b1
+                        buf[j2, 2] += q * b2
+                        buf[j0, 3] -= q * zn * b0
+                        buf[j1, 3] -= q * zn * b1
+                        buf[j2, 3] -= q * zn * b2
+                # b = u / sum(u)
+                dot = gb0 * b0 + gb1 * b1 + gb2 * b2
+                inv_s = 1.0 / s
+                gu0, gu1, gu2 = (gb0 - dot) * inv_s, (gb1 - dot) * inv_s, (gb2 - dot) * inv_s
+                # u = a x d  ->  g_a = d x g_u, g_d = g_u x a
+                ga0 = d1 * gu2 - d2 * gu1
+                ga1 = d2 * gu0 - d0 * gu2
+                ga2 = d0 * gu1 - d1 * gu0
+                gd0 = gu1 * a2 - gu2 * a1
+                gd1 = gu2 * a0 - gu0 * a2
+                gd2 = gu0 * a1 - gu1 * a0
+                buf[j0, 0] += ga0
+                buf[j1, 0] += ga1
+                buf[j2, 0] += ga2
+                buf[j0, 1] += gd0
+                buf[j1, 1] += gd1
+                buf[j2, 1] += gd2
+                buf[j0, 3] -= px * ga0 + py * gd0
+                buf[j1, 3] -= px * ga1 + py * gd1
+                buf[j2, 3] -= px * ga2 + py * gd2
+    for ch in range(n_chunks):
+        v = priv_view[ch]
+        if v >= 0:
+            for i in range(num_v):
+                for c in range(4):
+                    out[v * num_v + i, c] += priv[ch, i, c]
+    return out
 
 
 class BaryFunction(torch.autograd.Function):
-    """(table (M, 4) clip coords, corner (P, 3) rows of table, fg_pix (P,)) -> bary (P, 3), zndc (P,)."""
+    """(table (N * V, 4) clip coords, corner (P, 3) rows of table, fg_pix (P,) into (N, H, W))
+    -> bary (P, 3), zndc (P,)."""
 
     @staticmethod
-    def forward(ctx, table, corner, fg_pix, height, width, pre=None, num_v=None):
+    def forward(ctx, table, corner, fg_pix, height, width, pre, num_v):
         if pre is None:
             t = table.detach().contiguous().numpy()
             bary, zndc = _bary_fwd(t, corner.numpy(), fg_pix.numpy(), height, width)
@@ -149,7 +231,7 @@ class BaryFunction(torch.autograd.Function):
             bary_t, zndc_t = pre
         ctx.save_for_backward(table, corner, fg_pix, bary_t, zndc_t)
         ctx.hw = (height, width)
-        ctx.num_v = num_v or table.shape[0]  # vertices per view (table rows n * V + v)
+        ctx.num_v = num_v  # vertices per view (table rows n * V + v)
         return bary_t, zndc_t
 
     @staticmethod
@@ -157,14 +239,14 @@ class BaryFunction(torch.autograd.Function):
         table, corner, fg_pix, bary, zndc = ctx.saved_tensors
         if not ctx.needs_input_grad[0]:
             return None, None, None, None, None, None, None
-        gb = torch.zeros_like(bary) if g_bary is None else g_bary.contiguous()
-        gz = torch.zeros_like(zndc) if g_zndc is None else g_zndc.contiguous()
+        gb = torch.zeros_like(bary) if g_bary is None else g_bary.to(table.dtype).contiguous()
+        has_gz = g_zndc is not None
+        gz = g_zndc.to(table.dtype).contiguous() if has_gz else zndc
         t = table.detach().contiguous().numpy()
         fp = fg_pix.numpy()
         h, w = ctx.hw
-        bounds, shared = view_chunks(fp, table.shape[0] // ctx.num_v, h * w)
-        g = _bary_bwd(t, corner.numpy(), fp, h, w, bary.numpy(), zndc.numpy(),
-                      gb.to(table.dtype).numpy(), gz.to(table.dtype).numpy(), bounds, shared)
+        g = _bary_bwd(t, corner.numpy(), fp, h, w, bary.numpy(), zndc.numpy(), gb.numpy(), gz.numpy(), has_gz,
+                      *pixel_chunks(fp, h * w, ctx.num_v), ctx.num_v)
         return torch.from_numpy(g), None, None, None, None, None, None
 
 
@@ -198,6 +280,55 @@ def silhouette_masks(clip, faces, nbr):
     return sil
 
 
+@njit(cache=True, inline="always")
+def _pair_code(depth, clip, faces, sil, w_eps, n, r, c, r2, c2, ia, ib, direction, height, width):
+    """The entry of :func:`edge_search_mark` for the pixel pair (r, c), (r2, c2) of view n with
+    different ids ia, ib, or -1 when no silhouette edge of the nearer pixel's face crosses
+    the segment between their centres."""
+    near_is_b = not (depth[n, r, c] <= depth[n, r2, c2])
+    if near_is_b:
+        f, rn, cn, rf, cf = ib, r2, c2, r, c
+    else:
+        f, rn, cn, rf, cf = ia, r, c, r2, c2
+    if f < 0:
+        return -1  # both background cannot differ; a background pixel is never nearer
+    bits = sil[n, f]
+    if bits == 0:
+        return -1  # interior triangle: no edge to blend across
+    if (clip[n, faces[f, 0], 3] <= w_eps or clip[n, faces[f, 1], 3] <= w_eps
+            or clip[n, faces[f, 2], 3] <= w_eps):
+        return -1
+    # the pair's line: y = const for a horizontal pair, x = const for a vertical one
+    ortho = (rn + 0.5) if direction == 0 else (cn + 0.5)
+    along = (cn + 0.5) if direction == 0 else (rn + 0.5)
+    step = (cf - cn) if direction == 0 else (rf - rn)
+    best_t = 2.0
+    best_k = -1
+    for k in range(3):
+        if (bits >> k) & 1 == 0:
+            continue
+        va = faces[f, k]
+        vb = faces[f, (k + 1) % 3]
+        xa = (clip[n, va, 0] / clip[n, va, 3] + 1.0) * 0.5 * width
+        ya = (1.0 - clip[n, va, 1] / clip[n, va, 3]) * 0.5 * height
+        xb = (clip[n, vb, 0] / clip[n, vb, 3] + 1.0) * 0.5 * width
+        yb = (1.0 - clip[n, vb, 1] / clip[n, vb, 3]) * 0.5 * height
+        if direction == 0:
+            ua, oa, ub, ob = xa, ya, xb, yb
+        else:
+            ua, oa, ub, ob = ya, xa, yb, xb
+        if (oa - ortho >= 0.0) == (ob - ortho >= 0.0):
+            continue  # half-open: a vertex on the line counts once
+        u = ua + (ortho - oa) * (ub - ua) / (ob - oa)
+        t = (u - along) * step
+        if t >= 0.0 and t <= 1.0 and t < best_t:
+            best_t = t
+            best_k = k
+    if best_k < 0:
+        return -1
+    return (c * 2 + direction) * 8 + best_k + (4 if near_is_b else 0)
+
+
 @njit(parallel=True, cache=True)
 def edge_search_mark(tri_id, depth, clip, faces, sil, w_eps):
     """First pass of the edge search: the silhouette crossing between each pixel and its right
@@ -214,68 +345,31 @@ def edge_search_mark(tri_id, depth, clip, faces, sil, w_eps):
     for task in prange(n_views * height):
         n = task // height
         r = task - n * height
+        down = r + 1 < height
         k_row = 0
+        # a pair can blend only when one side is on a silhouette triangle: each pixel's flag is
+        # looked up once and carried to the next column (most pairs fail this test)
+        ia = tri_id[n, r, 0]
+        sa = ia >= 0 and sil[n, ia] != 0
         for c in range(width):
-            for direction in range(2):
-                if direction == 0:
-                    if c + 1 >= width:
-                        continue
-                    r2, c2 = r, c + 1
-                else:
-                    if r + 1 >= height:
-                        continue
-                    r2, c2 = r + 1, c
-                ia = tri_id[n, r, c]
-                ib = tri_id[n, r2, c2]
-                if ia == ib:
-                    continue
-                # neither side on a silhouette triangle (the common case inside the object):
-                # nothing to blend, whichever is nearer
-                if (ia < 0 or sil[n, ia] == 0) and (ib < 0 or sil[n, ib] == 0):
-                    continue
-                near_is_b = not (depth[n, r, c] <= depth[n, r2, c2])
-                if near_is_b:
-                    f, rn, cn, rf, cf = ib, r2, c2, r, c
-                else:
-                    f, rn, cn, rf, cf = ia, r, c, r2, c2
-                if f < 0:
-                    continue  # both background cannot differ; a background pixel is never nearer
-                bits = sil[n, f]
-                if bits == 0:
-                    continue  # interior triangle: no edge to blend across
-                if (clip[n, faces[f, 0], 3] <= w_eps or clip[n, faces[f, 1], 3] <= w_eps
-                        or clip[n, faces[f, 2], 3] <= w_eps):
-                    continue
-                # the pair's line: y = const for a horizontal pair, x = const for a vertical one
-                ortho = (rn + 0.5) if direction == 0 else (cn + 0.5)
-                along = (cn + 0.5) if direction == 0 else (rn + 0.5)
-                step = (cf - cn) if direction == 0 else (rf - rn)
-                best_t = 2.0
-                best_k = -1
-                for k in range(3):
-                    if (bits >> k) & 1 == 0:
-                        continue
-                    va = faces[f, k]
-                    vb = faces[f, (k + 1) % 3]
-                    xa = (clip[n, va, 0] / clip[n, va, 3] + 1.0) * 0.5 * width
-                    ya = (1.0 - clip[n, va, 1] / clip[n, va, 3]) * 0.5 * height
-                    xb = (clip[n, vb, 0] / clip[n, vb, 3] + 1.0) * 0.5 * width
-                    yb = (1.0 - clip[n, vb, 1] / clip[n, vb, 3]) * 0.5 * height
-                    if direction == 0:
-                        ua, oa, ub, ob = xa, ya, xb, yb
-                    else:
-                        ua, oa, ub, ob = ya, xa, yb, xb
-                    if (oa - ortho >= 0.0) == (ob - ortho >= 0.0):
-                        continue  # half-open: a vertex on the line counts once
-                    u = ua + (ortho - oa) * (ub - ua) / (ob - oa)
-                    t = (u - along) * step
-                    if t >= 0.0 and t <= 1.0 and t < best_t:
-                        best_t = t
-                        best_k = k
-                if best_k < 0:
-                    continue
-                entries[task, k_row] = (c * 2 + direction) * 8 + best_k + (4 if near_is_b else 0)
-                k_row += 1
+            if c + 1 < width:
+                ib = tri_id[n, r, c + 1]
+                sb = ib >= 0 and sil[n, ib] != 0
+            else:
+                ib, sb = ia, False
+            if (sa or sb) and ia != ib:
+                e = _pair_code(depth, clip, faces, sil, w_eps, n, r, c, r, c + 1, ia, ib, 0, height, width)
+                if e >= 0:
+                    entries[task, k_row] = e
+                    k_row += 1
+            if down:
+                i_dn = tri_id[n, r + 1, c]
+                if i_dn != ia and (sa or (i_dn >= 0 and sil[n, i_dn] != 0)):
+                    e = _pair_code(depth, clip, faces, sil, w_eps, n, r, c, r + 1, c, ia, i_dn, 1, height, width)
+                    if e >= 0:
+                        entries[task, k_row] = e
+                        k_row += 1
+            ia, sa = ib, sb
         count[task] = k_row
     return entries, count
 

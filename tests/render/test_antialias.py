@@ -181,9 +181,10 @@ def test_fused_render_rgba_matches_the_four_op_composition(example_object, monke
             assert torch.allclose(a, b, rtol=1e-7, atol=1e-9), name
 
 
-def test_bary_backward_view_chunks_shared_and_private_agree(example_object):
-    """The barycentric backward gives the same vertex gradients whether its chunks share one
-    output (chunks end at view boundaries) or accumulate privately and are summed."""
+def test_bary_backward_chunk_splits_agree(example_object):
+    """The barycentric backward gives the same vertex gradients however the foreground list is
+    split into chunks: at view boundaries, inside views (the chunk starting inside a view writes
+    it privately), or not at all."""
     from fancy123.io.mesh import load_gso_object
     from fancy123.render import _fused
     mesh = load_gso_object(example_object)
@@ -193,13 +194,19 @@ def test_bary_backward_view_chunks_shared_and_private_agree(example_object):
     rast = rasterize(clip, mesh.faces, 40)
     table = clip.reshape(-1, 4).contiguous().numpy()
     fg = rast._fg_pix.numpy()
+    num_v = clip.shape[1]
     bary, zndc = rast._fg_bary.detach().numpy(), rast._fg_zndc.detach().numpy()
     rng = np.random.default_rng(0)
     g_bary, g_z = rng.random(bary.shape), rng.random(zndc.shape)
-    args = (table, rast._corner.numpy(), fg, 40, 40, bary, zndc, g_bary, g_z)
-    shared = _fused._bary_bwd(*args, np.searchsorted(fg, np.array([0, 1, 3]) * 1600).astype(np.int64), True)
-    private = _fused._bary_bwd(*args, np.linspace(0, len(fg), 4).astype(np.int64), False)
-    single = _fused._bary_bwd(*args, np.array([0, len(fg)], np.int64), True)
-    assert np.abs(single).max() > 0
-    np.testing.assert_allclose(shared, single, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(private, single, rtol=1e-10, atol=1e-12)
+    args = (table, rast._corner.numpy(), fg, 40, 40, bary, zndc, g_bary, g_z, True)
+    results = []
+    for k in (1, 2, 3, 7):
+        bounds, priv_view, priv_end = _fused.pixel_chunks(fg, 1600, num_v, k)
+        if k == 7:
+            assert (priv_view >= 0).sum() >= 4  # chunks starting inside views
+        results.append(_fused._bary_bwd(*args, bounds, priv_view, priv_end, num_v))
+    at_views = np.searchsorted(fg, np.array([0, 1, 3]) * 1600).astype(np.int64)
+    results.append(_fused._bary_bwd(*args, at_views, np.full(2, -1, np.int64), at_views[:-1].copy(), num_v))
+    assert np.abs(results[0]).max() > 0
+    for r in results[1:]:
+        np.testing.assert_allclose(r, results[0], rtol=1e-10, atol=1e-12)
