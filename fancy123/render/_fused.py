@@ -570,15 +570,14 @@ def _interp_fg_bwd(g_out, table, vidx, bary, n_rows, n_chunks, want_table, want_
                     buf[v1, c] += b1 * gc
                     buf[v2, c] += b2 * gc
             if want_bary:
-                s0 = s1 = s2 = 0.0
+                # accumulated in g_bary itself (its dtype, as torch would): float64 locals
+                # would convert every product
+                g_bary[p, 0] = g_bary[p, 1] = g_bary[p, 2] = 0
                 for c in range(c_dim):
                     gc = g_out[p, c]
-                    s0 += gc * table[v0, c]
-                    s1 += gc * table[v1, c]
-                    s2 += gc * table[v2, c]
-                g_bary[p, 0] = s0
-                g_bary[p, 1] = s1
-                g_bary[p, 2] = s2
+                    g_bary[p, 0] += gc * table[v0, c]
+                    g_bary[p, 1] += gc * table[v1, c]
+                    g_bary[p, 2] += gc * table[v2, c]
     return sum_buffers(acc), g_bary
 
 

@@ -1,20 +1,20 @@
 """Numba kernels of the CPU triangle-id search (the renderer's hot spot).
 
-Three passes, each one parallel region (few launches: on a loaded machine every wake-up of the
+Two passes, each one parallel region (few launches: on a loaded machine every wake-up of the
 worker threads costs):
 
 1. ``project_vertices``: screen position and NDC depth of every (view, vertex), once: a vertex
    is shared by about six faces, so this is six times fewer divisions than per-face setup.
-2. ``raster_parts``: each task takes one view and one *part* of the faces (blocks of
-   ``BLOCK_FACES`` faces dealt round-robin to the parts) and z-buffers them, in face order, into
-   its own buffers. Setup and pixel tests happen in registers, face after face: no triangle list
-   is stored or binned (at InstantMesh densities the mean triangle covers one or two pixels, so
-   per-triangle memory traffic, not pixel tests, is what costs). Faces crossing the near plane
-   are clipped on the spot (Sutherland-Hodgman in clip space, at most two triangles).
-   Views are split into parts only when there are too few views to keep every thread busy.
-3. ``merge_parts``: per band of rows, the nearest fragment over the parts (equal depths: the
-   lower face id, i.e. the same image a single face-ordered pass gives), and the foreground
-   count of every band, which ``compact_bary`` needs.
+2. ``raster_parts``: one task per view (or, with fewer views than threads keep busy, per
+   interleaved band of rows of a view) z-buffers the faces in face order. Setup and pixel
+   tests happen in registers, face after face: no triangle list is stored or binned (at
+   InstantMesh densities the mean triangle covers one or two pixels, so per-triangle work,
+   not pixel tests, is what costs). Faces turned away from the camera are drawn in a second
+   pass, where a look at the depths already in their bounding box rejects most without an
+   edge test; a tie rule keeps the image exactly that of one pass in face order. Faces
+   crossing the near plane are clipped on the spot (Sutherland-Hodgman in clip space, at
+   most two triangles). The foreground count of every band of rows, which ``compact_bary``
+   needs, is counted while the view is in cache.
 
 Edge functions are evaluated in float64 from vertex positions rounded to float32, identically
 for both triangles of a shared edge (no cracks or double hits), with the top-left fill rule,
@@ -60,8 +60,11 @@ def project_vertices(clip, height, width):
 
 
 @njit(cache=True, inline="always")
-def _raster_tri(zb, ib, fid, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width):
-    """Z-test one screen triangle (pixel coordinates, NDC depths) into one view's buffers."""
+def _raster_tri(zb, ib, fid, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width, after_higher_ids):
+    """Z-test one screen triangle (pixel coordinates, NDC depths) into one view's buffers.
+
+    Faces drawn in increasing id order keep the earlier one on an exact depth tie; a face
+    drawn ``after_higher_ids`` wins a tie against a higher id, so the result is the same."""
     r0 = max(int(math.ceil(min(ya, min(yb, yc)) - 0.5)), 0)
     r1 = min(int(math.floor(max(ya, max(yb, yc)) - 0.5)), height - 1)
     if r0 > r1:
@@ -140,9 +143,35 @@ def _raster_tri(zb, ib, fid, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width)
                 # compare at the stored precision: an exact depth tie (coplanar duplicate
                 # faces) keeps the earlier face, as the merge of parts does
                 z32 = np.float32(z)
-                if z32 < zb[r, c] and z <= 1.0:
+                zold = zb[r, c]
+                if (z32 < zold or (after_higher_ids and z32 == zold and fid < ib[r, c])) and z <= 1.0:
                     zb[r, c] = z32
                     ib[r, c] = fid
+
+
+OCCLUSION_MAX_PIXELS = 16  # deferred faces with bounding boxes up to this many pixels get the depth reject
+
+
+@njit(cache=True, inline="always")
+def _occluded(zb, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width):
+    """True when the triangle can win no pixel: its nearest vertex is farther than everything
+    already drawn in its bounding box (NDC depth is affine on screen, so no point of the
+    triangle is nearer than its nearest vertex). The margin covers rounding to float32, so a
+    tie is never rejected. Boxes wider than ``OCCLUSION_MAX_PIXELS`` are not tested."""
+    r0 = max(int(math.ceil(min(ya, min(yb, yc)) - 0.5)), 0)
+    r1 = min(int(math.floor(max(ya, max(yb, yc)) - 0.5)), height - 1)
+    c0 = max(int(math.ceil(min(xa, min(xb, xc)) - 0.5)), 0)
+    c1 = min(int(math.floor(max(xa, max(xb, xc)) - 0.5)), width - 1)
+    if r0 > r1 or c0 > c1:
+        return True  # covers no pixel centre
+    if (r1 - r0 + 1) * (c1 - c0 + 1) > OCCLUSION_MAX_PIXELS:
+        return False
+    z_far = -np.inf
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            z_far = max(z_far, np.float64(zb[r, c]))
+    z_near = min(za, min(zb_, zc))
+    return z_near > z_far + 1e-6 * (1.0 + abs(z_far))
 
 
 @njit(cache=True)  # a real call: rare, and inlining it would bloat the hot loop
@@ -175,7 +204,7 @@ def _raster_clipped(zb, ib, fid, clip, n, i0, i1, i2, poly, height, width):
         poly[j, 1] = y
     for j in range(1, m - 1):
         _raster_tri(zb, ib, fid, poly[0, 0], poly[0, 1], poly[0, 2], poly[j, 0], poly[j, 1], poly[j, 2],
-                    poly[j + 1, 0], poly[j + 1, 1], poly[j + 1, 2], height, width)
+                    poly[j + 1, 0], poly[j + 1, 1], poly[j + 1, 2], height, width, False)
 
 
 @njit(parallel=True, cache=True)
@@ -206,16 +235,38 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
         zb[:] = np.inf
         ib[:] = -1
         poly = np.empty((4, 4), np.float64)
+        deferred = np.empty(n_faces // n_parts + block, np.int32)
+        n_deferred = 0
         for blk in range(part, n_blocks, n_parts):
             for f in range(blk * block, min(n_faces, (blk + 1) * block)):
                 i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
                 k_front = np.int32(front[n, i0]) + np.int32(front[n, i1]) + np.int32(front[n, i2])
                 if k_front == 3:
-                    _raster_tri(zb, ib, f, scr[n, i0, 0], scr[n, i0, 1], scr[n, i0, 2],
-                                scr[n, i1, 0], scr[n, i1, 1], scr[n, i1, 2],
-                                scr[n, i2, 0], scr[n, i2, 1], scr[n, i2, 2], height, width)
+                    xa, ya, xb, yb, xc, yc = scr[n, i0, 0], scr[n, i0, 1], scr[n, i1, 0], scr[n, i1, 1], \
+                        scr[n, i2, 0], scr[n, i2, 1]
+                    if (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) > 0.0:
+                        # clockwise in NDC: facing away under the usual counter-clockwise
+                        # winding, so usually hidden; drawn after the others (see below)
+                        deferred[n_deferred] = f
+                        n_deferred += 1
+                        continue
+                    _raster_tri(zb, ib, f, xa, ya, scr[n, i0, 2], xb, yb, scr[n, i1, 2], xc, yc, scr[n, i2, 2],
+                                height, width, False)
                 elif k_front > 0:
                     _raster_clipped(zb, ib, f, clip, n, i0, i1, i2, poly, height, width)
+        # Second pass, in face order: once the front-facing faces are in the z-buffer, most of
+        # these are behind them, which a look at the depths in their (small) bounding box
+        # shows without any edge test. Those drawn win depth ties against higher ids only,
+        # so the image is exactly that of one pass in face order, whatever the winding.
+        for j in range(n_deferred):
+            f = deferred[j]
+            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            xa, ya, za = scr[n, i0, 0], scr[n, i0, 1], scr[n, i0, 2]
+            xb, yb, zb_ = scr[n, i1, 0], scr[n, i1, 1], scr[n, i1, 2]
+            xc, yc, zc = scr[n, i2, 0], scr[n, i2, 1], scr[n, i2, 2]
+            if _occluded(zb, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width):
+                continue
+            _raster_tri(zb, ib, f, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width, True)
         if n_parts == 1:
             for r in range(height):
                 k = 0
@@ -370,7 +421,7 @@ def task_order(n_tasks: int) -> np.ndarray:
 
 
 def parts_per_view(n_views: int, n_threads: int) -> int:
-    """Split each view's faces into this many parts so that the (view, part) tasks divide
+    """Split each view's rows into this many parts so that the (view, part) tasks divide
     evenly over the threads (one part when there are plenty of views)."""
     if n_views >= 4 * n_threads:
         return 1

@@ -217,3 +217,47 @@ def test_ids_do_not_depend_on_how_faces_are_split_over_threads(example_object):
     assert (results[0][fg] < mesh.num_faces).all()  # ties go to the first copy
     for other in results[1:]:
         np.testing.assert_array_equal(other, results[0])
+
+
+def test_ids_do_not_depend_on_winding(example_object):
+    """Faces turned away from the camera are drawn in a second pass behind a depth reject; the
+    id image is still exactly that of one pass in face order: the same for the mesh and its
+    inside-out copy, and on exact ties between a face and a coplanar copy of the opposite
+    winding the lower id wins, whichever of the two is turned away."""
+    import numpy as np
+    from fancy123.io.mesh import load_gso_object
+    from fancy123.render import _kernels
+    mesh = load_gso_object(example_object)
+    cams = Cameras.from_orbit([20.0, -35.0], [30.0, 200.0], 4.0, 128, fov_y_deg=30.0)
+    clip = cams.to_clip(mesh.vertices).numpy()
+    f = mesh.faces.to(torch.int32).numpy()
+    inside_out = np.ascontiguousarray(f[:, ::-1])
+    ids, depth = _kernels.triangle_ids(clip, f, 128, 128)
+    assert (ids >= 0).sum() > 5000
+    for faces in (inside_out, np.concatenate([f, inside_out]), np.concatenate([inside_out, f])):
+        got, got_depth = _kernels.triangle_ids(clip, np.ascontiguousarray(faces), 128, 128)
+        np.testing.assert_array_equal(got, ids)  # ties keep the first copy: ids below F
+        np.testing.assert_array_equal(got_depth, depth)
+
+
+def test_exact_depth_ties_keep_the_lower_id_in_the_turned_away_pass():
+    """Squares facing the camera at one constant depth, so that every pixel ties: a small
+    inside-out square listed first wins its pixels over a large square of the other winding
+    listed after it (the large one fills the small one's bounding box at the same depth, so
+    the depth reject of the second pass must not drop a tie); listed after, it loses them."""
+    import numpy as np
+    from fancy123.render import _kernels
+    # clip coordinates with w = 1: NDC depth exactly 0.3 everywhere; at 12 x 12 pixels the
+    # small square covers 3 x 3 pixels, few enough for the reject to look at its box
+    def square(h):
+        return [[-h, -h, 0.3, 1.0], [h, -h, 0.3, 1.0], [h, h, 0.3, 1.0], [-h, h, 0.3, 1.0]]
+    clip = np.array([square(0.25) + square(0.75)], np.float32)
+    ccw = np.array([[0, 1, 2], [0, 2, 3]], np.int32)  # counter-clockwise in NDC: facing the camera
+    small_cw, large_ccw = np.ascontiguousarray(ccw[:, ::-1]), ccw + 4
+    for faces, small_wins in ((np.concatenate([small_cw, large_ccw]), True),
+                              (np.concatenate([large_ccw, small_cw]), False)):
+        ids, depth = _kernels.triangle_ids(clip, np.ascontiguousarray(faces, np.int32), 12, 12)
+        small = (faces[ids[0]][..., 0] < 4) & (ids[0] >= 0)
+        assert (ids[0] >= 0).sum() == 9 * 9
+        assert small.sum() == (3 * 3 if small_wins else 0)
+        assert (depth[0][ids[0] >= 0] == np.float32(0.3)).all()
