@@ -562,6 +562,24 @@ def _interp_fg_bwd(g_out, table, vidx, bary, n_rows, n_chunks, want_table, want_
         for p in range(ch * step, min(p_total, (ch + 1) * step)):
             # the three corners in one loop over channels (one pass over g_out's row)
             v0, v1, v2 = vidx[p, 0], vidx[p, 1], vidx[p, 2]
+            if c_dim == 3:  # RGB, unrolled: a loop of unknown length costs several times more
+                g0, g1, g2 = g_out[p, 0], g_out[p, 1], g_out[p, 2]
+                if want_table:
+                    b0, b1, b2 = bary[p, 0], bary[p, 1], bary[p, 2]
+                    buf[v0, 0] += b0 * g0
+                    buf[v0, 1] += b0 * g1
+                    buf[v0, 2] += b0 * g2
+                    buf[v1, 0] += b1 * g0
+                    buf[v1, 1] += b1 * g1
+                    buf[v1, 2] += b1 * g2
+                    buf[v2, 0] += b2 * g0
+                    buf[v2, 1] += b2 * g1
+                    buf[v2, 2] += b2 * g2
+                if want_bary:
+                    g_bary[p, 0] = g0 * table[v0, 0] + g1 * table[v0, 1] + g2 * table[v0, 2]
+                    g_bary[p, 1] = g0 * table[v1, 0] + g1 * table[v1, 1] + g2 * table[v1, 2]
+                    g_bary[p, 2] = g0 * table[v2, 0] + g1 * table[v2, 1] + g2 * table[v2, 2]
+                continue
             if want_table:
                 b0, b1, b2 = bary[p, 0], bary[p, 1], bary[p, 2]
                 for c in range(c_dim):
@@ -692,70 +710,150 @@ class AntialiasFunction(torch.autograd.Function):
         return g_color, g_tt, None, None
 
 
+@njit(cache=True, inline="always")
+def _pre_blend(fg_col, row, bg, c, c_dim):
+    """Composited value of channel c (alpha at c == c_dim) of the pixel whose foreground row
+    is ``row`` (-1: background)."""
+    if row >= 0:
+        return fg_col[row, c] if c < c_dim else 1.0
+    return bg[c] if c < c_dim else 0.0
+
+
 @njit(parallel=True, cache=True)
-def _composite_fwd(fg_col, fg_pix, n_pix, bg, n_chunks):
-    """Dense (n_pix, C + 1): (bg, 0) on background, (colour, 1) on the foreground pixels; one
-    write per pixel (the foreground list is sorted, so every chunk walks it alongside)."""
+def _composite_aa_fwd(fg_col, fg_pix, n_pix, bg, n_chunks, near, far, near_fg, far_fg, t, pa, width):
+    """Dense (n_pix, C + 1): (bg, 0) on background, (colour, 1) on the foreground pixels, then
+    the antialias blend of every pair: its target pixel (the far one when t >= 0.5, else the
+    near one) moves toward the other by the box-filter weight. Returns the image and the
+    pre-blend differences near - far (Q, C + 1).
+
+    Each chunk of pixels writes its composite and then applies the pairs whose target it holds,
+    in pair order, with pre-blend values read from the foreground list, so chunks never read
+    each other's pixels and the sums are those of one serial pass. ``pa`` (Q,) =
+    min(near, far) must be non-decreasing (the edge search's slot order), and both pixels of
+    a pair lie within ``width`` of it."""
     c_dim = fg_col.shape[1]
-    p_total = fg_pix.shape[0]
     out = np.empty((n_pix, c_dim + 1), fg_col.dtype)
+    delta = np.empty((near.shape[0], c_dim + 1), fg_col.dtype)
     step = (n_pix + n_chunks - 1) // n_chunks
     for ch in prange(n_chunks):
         lo = ch * step
         hi = min(n_pix, lo + step)
-        p = np.searchsorted(fg_pix, lo)
-        for i in range(lo, hi):
-            if p < p_total and fg_pix[p] == i:
-                for c in range(c_dim):
-                    out[i, c] = fg_col[p, c]
-                out[i, c_dim] = 1.0
-                p += 1
-            else:
+        # background everywhere, then the foreground rows over it: the fill is a loop LLVM
+        # vectorises when the channel count is known (RGB, the common case)
+        if c_dim == 3:
+            b0, b1, b2 = bg[0], bg[1], bg[2]
+            for i in range(lo, hi):
+                out[i, 0] = b0
+                out[i, 1] = b1
+                out[i, 2] = b2
+                out[i, 3] = 0.0
+        else:
+            for i in range(lo, hi):
                 for c in range(c_dim):
                     out[i, c] = bg[c]
                 out[i, c_dim] = 0.0
-    return out
+        for p in range(np.searchsorted(fg_pix, lo), np.searchsorted(fg_pix, hi)):
+            i = fg_pix[p]
+            for c in range(c_dim):
+                out[i, c] = fg_col[p, c]
+            out[i, c_dim] = 1.0
+        for q in range(np.searchsorted(pa, lo - width), np.searchsorted(pa, hi)):
+            tq = t[q]
+            far_side = tq >= 0.5  # t = 0.5 (edge on the pixel boundary) belongs to the far side
+            target = far[q] if far_side else near[q]
+            if target < lo or target >= hi:
+                continue
+            for c in range(c_dim + 1):
+                delta[q, c] = _pre_blend(fg_col, near_fg[q], bg, c, c_dim) - _pre_blend(fg_col, far_fg[q], bg, c, c_dim)
+                d = delta[q, c]  # at the image's precision, as a serial pass over the image has it
+                if far_side:
+                    out[target, c] += d * (tq - 0.5)
+                else:
+                    out[target, c] -= d * (0.5 - tq)
+    return out, delta
 
 
 @njit(parallel=True, cache=True)
-def _gather_rows(g, idx, c_dim):
-    out = np.empty((idx.shape[0], c_dim), g.dtype)
-    for p in prange(idx.shape[0]):
-        for c in range(c_dim):
-            out[p, c] = g[idx[p], c]
-    return out
+def _composite_aa_bwd(g_out, fg_pix, near, far, near_fg, far_fg, t, delta, pa, width, c_dim, n_chunks,
+                      want_col):
+    """Backward of :func:`_composite_aa_fwd` for g_out (n_pix, C + 1): g_fg (P, C) (the
+    foreground rows of g_out plus each pair's share, empty unless ``want_col``) and g_t (Q,).
+    Chunks of the foreground list apply the pairs touching their rows, in pair order."""
+    q_total = near.shape[0]
+    p_total = fg_pix.shape[0]
+    n_ch = g_out.shape[1]
+    big_g = np.empty((q_total, n_ch), g_out.dtype)  # what the near pixel's input gains, the far one's loses
+    g_t = np.empty(q_total, g_out.dtype)
+    q_step = (q_total + n_chunks - 1) // n_chunks
+    for ch in prange(n_chunks):
+        for q in range(ch * q_step, min(q_total, (ch + 1) * q_step)):
+            tq = t[q]
+            far_side = tq >= 0.5
+            wf = tq - 0.5 if far_side else 0.0
+            wn = 0.0 if far_side else 0.5 - tq
+            s = 0.0
+            for c in range(n_ch):
+                gf = g_out[far[q], c]
+                gn = g_out[near[q], c]
+                big_g[q, c] = gf * wf - gn * wn
+                s += delta[q, c] * (gf if far_side else gn)
+            g_t[q] = s
+    g_fg = np.empty((p_total if want_col else 0, c_dim), g_out.dtype)
+    if want_col:
+        p_step = (p_total + n_chunks - 1) // n_chunks
+        for ch in prange(n_chunks):
+            lo = ch * p_step
+            hi = min(p_total, lo + p_step)
+            if lo >= hi:
+                continue
+            for p in range(lo, hi):
+                for c in range(c_dim):
+                    g_fg[p, c] = g_out[fg_pix[p], c]
+            for q in range(np.searchsorted(pa, fg_pix[lo] - width), np.searchsorted(pa, fg_pix[hi - 1] + 1)):
+                a = near_fg[q]
+                b = far_fg[q]
+                if a >= lo and a < hi:
+                    for c in range(c_dim):
+                        g_fg[a, c] += big_g[q, c]
+                if b >= lo and b < hi:
+                    for c in range(c_dim):
+                        g_fg[b, c] -= big_g[q, c]
+    return g_fg, g_t
 
 
 class CompositeAAFunction(torch.autograd.Function):
     """Foreground colours (P, C) -> RGBA-like (n_pix, C + 1): colours with alpha 1 on the
-    foreground over (bg, 0), then (when near/far are given) the antialias blend with crossing
+    foreground over (bg, 0), then (when pairs are given) the antialias blend with crossing
     fractions t (Q,). One dense image is written and read; gradients go to the foreground
-    colours and t."""
+    colours and t. The pairs must be in the CPU edge search's order (see
+    :func:`_composite_aa_fwd`)."""
 
     @staticmethod
-    def forward(ctx, fg_col, t, fg_pix, n_pix, bg, near, far, near_fg, far_fg):
+    def forward(ctx, fg_col, t, fg_pix, n_pix, width, bg, near, far, near_fg, far_fg):
         col = fg_col.detach().contiguous()
-        out = _composite_fwd(col.numpy(), fg_pix.numpy(), n_pix, bg.to(col.dtype).numpy(),
-                             4 * max(1, numba.get_num_threads()))
         tt = t.detach().to(col.dtype).contiguous()
-        delta = _aa_apply(out, near.numpy(), far.numpy(), tt.numpy())
-        ctx.save_for_backward(fg_pix, near, far, tt, torch.from_numpy(delta), near_fg, far_fg)
+        pa = torch.minimum(near, far)
+        n_chunks = 4 * max(1, numba.get_num_threads())
+        out, delta = _composite_aa_fwd(col.numpy(), fg_pix.numpy(), n_pix, bg.to(col.dtype).numpy(), n_chunks,
+                                       near.numpy(), far.numpy(), near_fg.numpy(), far_fg.numpy(), tt.numpy(),
+                                       pa.numpy(), width)
+        ctx.save_for_backward(fg_pix, near, far, tt, torch.from_numpy(delta), near_fg, far_fg, pa)
         ctx.dtypes = (fg_col.dtype, t.dtype)
         ctx.c_dim = col.shape[1]
+        ctx.width = width
         return torch.from_numpy(out)
 
     @staticmethod
     def backward(ctx, g_out):
-        fg_pix, near, far, tt, delta, near_fg, far_fg = ctx.saved_tensors
+        fg_pix, near, far, tt, delta, near_fg, far_fg, pa = ctx.saved_tensors
         g = g_out.to(delta.dtype).contiguous().numpy()
-        big_g, g_t = _aa_grads(g, near.numpy(), far.numpy(), tt.numpy(), delta.numpy())
-        g_col = None
-        if ctx.needs_input_grad[0]:
-            g_fg = _gather_rows(g, fg_pix.numpy(), ctx.c_dim)
-            _scatter_pair_grads(g_fg, near_fg.numpy(), far_fg.numpy(), big_g)
-            g_col = torch.from_numpy(g_fg).to(ctx.dtypes[0])
+        want_col = ctx.needs_input_grad[0]
+        g_fg, g_t = _composite_aa_bwd(g, fg_pix.numpy(), near.numpy(), far.numpy(), near_fg.numpy(), far_fg.numpy(),
+                                      tt.numpy(), delta.numpy(), pa.numpy(), ctx.width, ctx.c_dim,
+                                      max(1, numba.get_num_threads()), want_col)
+        g_col = torch.from_numpy(g_fg).to(ctx.dtypes[0]) if want_col else None
         g_tt = torch.from_numpy(g_t).to(ctx.dtypes[1]) if ctx.needs_input_grad[1] else None
-        return g_col, g_tt, None, None, None, None, None, None, None
+        return g_col, g_tt, None, None, None, None, None, None, None, None
 
 
 # ----------------------------------------------------------------------------- texture (no gradient)

@@ -101,7 +101,7 @@ def _render_rgba_fused(mesh: Mesh, clip: torch.Tensor, rast, background, antiali
     else:
         t = torch.zeros(0, dtype=dtype)
         near = far = near_fg = far_fg = torch.zeros(0, dtype=torch.int64)
-    out = CompositeAAFunction.apply(fg, t, rast._fg_pix, n * h * w, bg, near, far, near_fg, far_fg)
+    out = CompositeAAFunction.apply(fg, t, rast._fg_pix, n * h * w, w, bg, near, far, near_fg, far_fg)
     return out.view(n, h, w, 4)
 
 
