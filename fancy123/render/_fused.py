@@ -482,59 +482,91 @@ def crossing_fwd(table, va, vb, hz, ortho, along, step, height, width, w_eps):
     return t_out
 
 
-@njit(cache=True)
-def crossing_bwd(table, va, vb, hz, ortho, along, step, g_t, height, width, w_eps):
-    """Gradient of ``crossing_fwd`` w.r.t. table (M, 4) for the upstream gradient g_t (Q,)."""
-    g = np.zeros((table.shape[0], 4), table.dtype)
-    for q in range(va.shape[0]):
-        if g_t[q] == 0.0:
-            continue
-        ax, ay, dax_x, dax_w, day_y, day_w = _screen_vertex(table, va[q], height, width, w_eps)
-        bx, by, dbx_x, dbx_w, dby_y, dby_w = _screen_vertex(table, vb[q], height, width, w_eps)
-        h = hz[q]
-        ua, ub, oa, ob = (ax, bx, ay, by) if h else (ay, by, ax, bx)
-        denom = ob - oa
-        if abs(denom) <= 1e-12:
-            continue
-        lam = (ortho[q] - oa) / denom           # fraction along the edge a -> b
-        t = (ua + lam * (ub - ua) - along[q]) * step[q]
-        if t < 0.0 or t > 1.0:
-            continue  # clamped: no gradient (torch's clamp passes it at the bounds too)
-        gs = g_t[q] * step[q]
-        g_ua = gs * (1.0 - lam)
-        g_ub = gs * lam
-        g_oa = gs * (ub - ua) * (lam - 1.0) / denom
-        g_ob = -gs * (ub - ua) * lam / denom
-        g_ax, g_ay, g_bx, g_by = (g_ua, g_oa, g_ub, g_ob) if h else (g_oa, g_ua, g_ob, g_ub)
-        ia, ib = va[q], vb[q]
-        g[ia, 0] += g_ax * dax_x
-        g[ia, 1] += g_ay * day_y
-        g[ia, 3] += g_ax * dax_w + g_ay * day_w
-        g[ib, 0] += g_bx * dbx_x
-        g[ib, 1] += g_by * dby_y
-        g[ib, 3] += g_bx * dbx_w + g_by * dby_w
-    return g
+@njit(parallel=True, cache=True)
+def crossing_bwd(out, table, va, vb, hz, ortho, along, step, g_t, height, width, w_eps,
+                 bounds, priv_view, priv_end, num_v):
+    """Add the gradient of ``crossing_fwd`` w.r.t. table (M, 4) for the upstream gradient
+    g_t (Q,) to ``out`` (M, 4), in parallel chunks of crossings as :func:`pixel_chunks`
+    gives them for the crossings' views (both end points of a crossing are in its view)."""
+    n_chunks = bounds.shape[0] - 1
+    priv = np.zeros((n_chunks, num_v, 4), out.dtype)
+    for ch in prange(n_chunks):
+        for seg in range(2):  # the chunk's private part (if any), then the rest
+            if seg == 0:
+                if priv_view[ch] < 0:
+                    continue
+                lo, hi = bounds[ch], priv_end[ch]
+                g = priv[ch]
+                off = priv_view[ch] * num_v
+            else:
+                lo, hi = priv_end[ch], bounds[ch + 1]
+                g = out
+                off = 0
+            for q in range(lo, hi):
+                if g_t[q] == 0.0:
+                    continue
+                ax, ay, dax_x, dax_w, day_y, day_w = _screen_vertex(table, va[q], height, width, w_eps)
+                bx, by, dbx_x, dbx_w, dby_y, dby_w = _screen_vertex(table, vb[q], height, width, w_eps)
+                h = hz[q]
+                ua, ub, oa, ob = (ax, bx, ay, by) if h else (ay, by, ax, bx)
+                denom = ob - oa
+                if abs(denom) <= 1e-12:
+                    continue
+                lam = (ortho[q] - oa) / denom           # fraction along the edge a -> b
+                t = (ua + lam * (ub - ua) - along[q]) * step[q]
+                if t < 0.0 or t > 1.0:
+                    continue  # clamped: no gradient (torch's clamp passes it at the bounds too)
+                gs = g_t[q] * step[q]
+                g_ua = gs * (1.0 - lam)
+                g_ub = gs * lam
+                g_oa = gs * (ub - ua) * (lam - 1.0) / denom
+                g_ob = -gs * (ub - ua) * lam / denom
+                g_ax, g_ay, g_bx, g_by = (g_ua, g_oa, g_ub, g_ob) if h else (g_oa, g_ua, g_ob, g_ub)
+                ia, ib = va[q] - off, vb[q] - off
+                g[ia, 0] += g_ax * dax_x
+                g[ia, 1] += g_ay * day_y
+                g[ia, 3] += g_ax * dax_w + g_ay * day_w
+                g[ib, 0] += g_bx * dbx_x
+                g[ib, 1] += g_by * dby_y
+                g[ib, 3] += g_bx * dbx_w + g_by * dby_w
+    for ch in range(n_chunks):
+        v = priv_view[ch]
+        if v >= 0:
+            for i in range(num_v):
+                for c in range(4):
+                    out[v * num_v + i, c] += priv[ch, i, c]
+
+
+def crossing_chunks(va: np.ndarray, num_v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`pixel_chunks` for crossings (Q,) by their view ``va // num_v``; one serial chunk
+    where the crossings are not grouped by view (not the CPU search's order)."""
+    view = va // num_v
+    if view.shape[0] > 1 and (np.diff(view) < 0).any():
+        return np.array([0, view.shape[0]], np.int64), np.full(1, -1, np.int64), np.zeros(1, np.int64)
+    return pixel_chunks(view, 1, num_v)
 
 
 class CrossingFunction(torch.autograd.Function):
-    """(table (M, 4) clip coordinates, EdgeCrossings fields) -> t (Q,) (``crossing_fraction``)."""
+    """(table (N * V, 4) clip coordinates, EdgeCrossings fields) -> t (Q,) (``crossing_fraction``)."""
 
     @staticmethod
-    def forward(ctx, table, va, vb, hz, ortho, along, step, height, width, w_eps):
+    def forward(ctx, table, va, vb, hz, ortho, along, step, height, width, w_eps, num_v):
         t = table.detach().contiguous()
         args = (va.numpy(), vb.numpy(), hz.numpy(), ortho.to(torch.float64).numpy(),
                 along.to(torch.float64).numpy(), step.to(torch.float64).numpy())
         ctx.save_for_backward(t)
         ctx.args = args
-        ctx.hw = (height, width, w_eps)
+        ctx.hw = (height, width, w_eps, num_v)
         return torch.from_numpy(crossing_fwd(t.numpy(), *args, height, width, w_eps))
 
     @staticmethod
     def backward(ctx, g_t):
         (t,) = ctx.saved_tensors
-        h, w, eps = ctx.hw
-        g = crossing_bwd(t.numpy(), *ctx.args, g_t.to(t.dtype).contiguous().numpy(), h, w, eps)
-        return (torch.from_numpy(g),) + (None,) * 9
+        h, w, eps, num_v = ctx.hw
+        g = np.zeros((t.shape[0], 4), t.numpy().dtype)
+        crossing_bwd(g, t.numpy(), *ctx.args, g_t.to(t.dtype).contiguous().numpy(), h, w, eps,
+                     *crossing_chunks(ctx.args[0], num_v), num_v)
+        return (torch.from_numpy(g),) + (None,) * 10
 
 
 # ----------------------------------------------------------------------------- foreground-only interpolation
@@ -854,6 +886,68 @@ class CompositeAAFunction(torch.autograd.Function):
         g_col = torch.from_numpy(g_fg).to(ctx.dtypes[0]) if want_col else None
         g_tt = torch.from_numpy(g_t).to(ctx.dtypes[1]) if ctx.needs_input_grad[1] else None
         return g_col, g_tt, None, None, None, None, None, None, None, None
+
+
+class VertexColorRGBAFunction(torch.autograd.Function):
+    """The whole RGBA render of a vertex-coloured mesh from a CPU raster, as one autograd node:
+    (table (N * V, 4) clip coordinates, colors (V, C)) -> (n_pix, C + 1).
+
+    The same values and gradients as rasterize's barycentrics, ``interpolate_fg``,
+    ``crossing_fraction`` and :class:`CompositeAAFunction` chained (tests check it), without
+    the intermediate gradient images: the barycentric and crossing gradients go into one
+    buffer. ``rast``/``ec`` are the Raster and its EdgeCrossings (None: no antialiasing)."""
+
+    @staticmethod
+    def forward(ctx, table, colors, rast, ec, bg, w_eps):
+        n, (h, w) = rast.num_views, rast.resolution
+        t_np = table.detach().contiguous().numpy()
+        col = colors.detach().contiguous()
+        vidx = rast.corner_index(rast._faces).numpy()
+        bary = rast._fg_bary.detach().numpy()
+        fg = _interp_fg_fwd(col.numpy(), vidx, bary)
+        if ec is not None:
+            args = (ec.va.numpy(), ec.vb.numpy(), ec.horizontal.numpy(), ec.ortho.to(torch.float64).numpy(),
+                    ec.along.to(torch.float64).numpy(), ec.step.to(torch.float64).numpy())
+            t = crossing_fwd(t_np, *args, h, w, w_eps).astype(fg.dtype)
+            pairs = (ec.near.numpy(), ec.far.numpy(), ec.near_fg.numpy(), ec.far_fg.numpy())
+        else:
+            args = None
+            t = np.zeros(0, fg.dtype)
+            pairs = (np.zeros(0, np.int64),) * 4
+        pa = np.minimum(pairs[0], pairs[1])
+        fg_pix = rast._fg_pix.numpy()
+        out, delta = _composite_aa_fwd(fg, fg_pix, n * h * w, bg.to(col.dtype).numpy(),
+                                       4 * max(1, numba.get_num_threads()), *pairs, t, pa, w)
+        ctx.save_for_backward(table, col)
+        ctx.state = (rast, args, t, pairs, pa, delta, w_eps)
+        return torch.from_numpy(out)
+
+    @staticmethod
+    def backward(ctx, g_out):
+        table, col = ctx.saved_tensors
+        rast, args, t, pairs, pa, delta, w_eps = ctx.state
+        want_table, want_col = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        n, (h, w) = rast.num_views, rast.resolution
+        num_v = rast.num_vertices
+        fg_pix = rast._fg_pix.numpy()
+        g = g_out.to(col.dtype).contiguous().numpy()
+        g_fg, g_t = _composite_aa_bwd(g, fg_pix, *pairs, t, delta, pa, w, col.shape[1],
+                                      max(1, numba.get_num_threads()), True)
+        vidx = rast.corner_index(rast._faces).numpy()
+        bary = rast._fg_bary.detach().numpy()
+        g_col, g_bary = _interp_fg_bwd(g_fg, col.numpy(), vidx, bary, col.shape[0], _chunks(vidx.shape[0]),
+                                       want_col, want_table)
+        g_table = None
+        if want_table:
+            t_np = table.detach().contiguous().numpy()
+            zndc = rast._fg_zndc.detach().numpy()
+            g_tab = _bary_bwd(t_np, rast._corner.numpy(), fg_pix, h, w, bary, zndc, g_bary.astype(t_np.dtype), zndc,
+                              False, *pixel_chunks(fg_pix, h * w, num_v), num_v)
+            if args is not None:
+                crossing_bwd(g_tab, t_np, *args, g_t.astype(t_np.dtype), h, w, w_eps,
+                             *crossing_chunks(args[0], num_v), num_v)
+            g_table = torch.from_numpy(g_tab)
+        return g_table, (torch.from_numpy(g_col) if want_col else None), None, None, None, None
 
 
 # ----------------------------------------------------------------------------- texture (no gradient)

@@ -88,12 +88,18 @@ def _shade_fg(mesh: Mesh, rast, dtype) -> torch.Tensor:
 def _render_rgba_fused(mesh: Mesh, clip: torch.Tensor, rast, background, antialias: bool) -> torch.Tensor:
     """render_rgba on CPU tensors: shading on the foreground pixels only, then compositing
     and the antialias blend in one numba pass over the image (and one back)."""
-    from ._fused import CompositeAAFunction
-    from .antialias import crossing_fraction, edge_crossings
+    from ._fused import CompositeAAFunction, VertexColorRGBAFunction
+    from .antialias import _W_EPS, crossing_fraction, edge_crossings
     dtype = clip.dtype
     n, (h, w) = rast.num_views, rast.resolution
-    fg = _shade_fg(mesh, rast, dtype)
     bg = torch.as_tensor(background, dtype=dtype)
+    if mesh.vertex_colors is not None:
+        # one autograd node for the whole render (the common case of the enhancers' losses)
+        ec = edge_crossings(rast, mesh.faces) if antialias else None
+        table = clip.reshape(n * rast.num_vertices, 4)
+        out = VertexColorRGBAFunction.apply(table, mesh.vertex_colors.to(dtype), rast, ec, bg, _W_EPS)
+        return out.view(n, h, w, 4)
+    fg = _shade_fg(mesh, rast, dtype)
     if antialias:
         ec = edge_crossings(rast, mesh.faces)
         t = crossing_fraction(ec, clip, (h, w)).to(dtype)

@@ -153,8 +153,9 @@ def test_fused_cpu_kernels_match_the_torch_path(example_object, monkeypatch):
 
 
 def test_fused_render_rgba_matches_the_four_op_composition(example_object, monkeypatch):
-    """render_rgba's fused CPU path (foreground-only shading, numba composite + blend) gives the
-    same images and gradients as rasterize/interpolate/texture/antialias composed."""
+    """render_rgba's fused CPU path (foreground-only shading, numba composite + blend; for vertex
+    colours one autograd node for the whole render) gives the same images and gradients as
+    rasterize/interpolate/texture/antialias composed, with and without antialiasing."""
     from fancy123.io.mesh import load_gso_object
     from fancy123.render import shading
     mesh = load_gso_object(example_object)
@@ -164,7 +165,8 @@ def test_fused_render_rgba_matches_the_four_op_composition(example_object, monke
     target = torch.rand(2, 40, 40, 4, dtype=torch.float64)
     kinds = {"colours": dict(vertex_colors=torch.rand(mesh.num_vertices, 3, dtype=torch.float64), uv=None, texture=None),
              "texture": dict(vertex_colors=None), "grey": dict(vertex_colors=None, uv=None, texture=None)}
-    for name, kw in kinds.items():
+    cases = [(name, kw, True) for name, kw in kinds.items()] + [("colours", kinds["colours"], False)]
+    for name, kw, aa in cases:
         results = []
         for fused in (True, False):
             monkeypatch.setattr(shading, "_fused", lambda r, clip, f=fused: f)
@@ -173,10 +175,11 @@ def test_fused_render_rgba_matches_the_four_op_composition(example_object, monke
             m = m.with_(**{k: getattr(m, k).double().clone().requires_grad_()
                            for k in ("vertex_colors", "texture") if getattr(m, k) is not None})
             leaves = [v] + [x for x in (m.vertex_colors, m.texture) if x is not None]
-            img = render_rgba(m, cam64, background=(0.2, 0.5, 1.0))
+            img = render_rgba(m, cam64, background=(0.2, 0.5, 1.0), antialias=aa)
             ((img - target) ** 2).sum().backward()
             results.append([img.detach()] + [x.grad for x in leaves])
         assert len(results[0]) == (2 if name == "grey" else 3)
+        assert results[0][1].abs().max() > 0
         for a, b in zip(*results):
             assert torch.allclose(a, b, rtol=1e-7, atol=1e-9), name
 
