@@ -482,91 +482,60 @@ def crossing_fwd(table, va, vb, hz, ortho, along, step, height, width, w_eps):
     return t_out
 
 
-@njit(parallel=True, cache=True)
-def crossing_bwd(out, table, va, vb, hz, ortho, along, step, g_t, height, width, w_eps,
-                 bounds, priv_view, priv_end, num_v):
+@njit(cache=True)
+def crossing_bwd(out, table, va, vb, hz, ortho, along, step, g_t, height, width, w_eps):
     """Add the gradient of ``crossing_fwd`` w.r.t. table (M, 4) for the upstream gradient
-    g_t (Q,) to ``out`` (M, 4), in parallel chunks of crossings as :func:`pixel_chunks`
-    gives them for the crossings' views (both end points of a crossing are in its view)."""
-    n_chunks = bounds.shape[0] - 1
-    priv = np.zeros((n_chunks, num_v, 4), out.dtype)
-    for ch in prange(n_chunks):
-        for seg in range(2):  # the chunk's private part (if any), then the rest
-            if seg == 0:
-                if priv_view[ch] < 0:
-                    continue
-                lo, hi = bounds[ch], priv_end[ch]
-                g = priv[ch]
-                off = priv_view[ch] * num_v
-            else:
-                lo, hi = priv_end[ch], bounds[ch + 1]
-                g = out
-                off = 0
-            for q in range(lo, hi):
-                if g_t[q] == 0.0:
-                    continue
-                ax, ay, dax_x, dax_w, day_y, day_w = _screen_vertex(table, va[q], height, width, w_eps)
-                bx, by, dbx_x, dbx_w, dby_y, dby_w = _screen_vertex(table, vb[q], height, width, w_eps)
-                h = hz[q]
-                ua, ub, oa, ob = (ax, bx, ay, by) if h else (ay, by, ax, bx)
-                denom = ob - oa
-                if abs(denom) <= 1e-12:
-                    continue
-                lam = (ortho[q] - oa) / denom           # fraction along the edge a -> b
-                t = (ua + lam * (ub - ua) - along[q]) * step[q]
-                if t < 0.0 or t > 1.0:
-                    continue  # clamped: no gradient (torch's clamp passes it at the bounds too)
-                gs = g_t[q] * step[q]
-                g_ua = gs * (1.0 - lam)
-                g_ub = gs * lam
-                g_oa = gs * (ub - ua) * (lam - 1.0) / denom
-                g_ob = -gs * (ub - ua) * lam / denom
-                g_ax, g_ay, g_bx, g_by = (g_ua, g_oa, g_ub, g_ob) if h else (g_oa, g_ua, g_ob, g_ub)
-                ia, ib = va[q] - off, vb[q] - off
-                g[ia, 0] += g_ax * dax_x
-                g[ia, 1] += g_ay * day_y
-                g[ia, 3] += g_ax * dax_w + g_ay * day_w
-                g[ib, 0] += g_bx * dbx_x
-                g[ib, 1] += g_by * dby_y
-                g[ib, 3] += g_bx * dbx_w + g_by * dby_w
-    for ch in range(n_chunks):
-        v = priv_view[ch]
-        if v >= 0:
-            for i in range(num_v):
-                for c in range(4):
-                    out[v * num_v + i, c] += priv[ch, i, c]
-
-
-def crossing_chunks(va: np.ndarray, num_v: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`pixel_chunks` for crossings (Q,) by their view ``va // num_v``; one serial chunk
-    where the crossings are not grouped by view (not the CPU search's order)."""
-    view = va // num_v
-    if view.shape[0] > 1 and (np.diff(view) < 0).any():
-        return np.array([0, view.shape[0]], np.int64), np.full(1, -1, np.int64), np.zeros(1, np.int64)
-    return pixel_chunks(view, 1, num_v)
+    g_t (Q,) to ``out`` (M, 4) (serial: a few thousand crossings, and a parallel split's
+    private buffers cost more than it saves)."""
+    for q in range(va.shape[0]):
+        if g_t[q] == 0.0:
+            continue
+        ax, ay, dax_x, dax_w, day_y, day_w = _screen_vertex(table, va[q], height, width, w_eps)
+        bx, by, dbx_x, dbx_w, dby_y, dby_w = _screen_vertex(table, vb[q], height, width, w_eps)
+        h = hz[q]
+        ua, ub, oa, ob = (ax, bx, ay, by) if h else (ay, by, ax, bx)
+        denom = ob - oa
+        if abs(denom) <= 1e-12:
+            continue
+        lam = (ortho[q] - oa) / denom           # fraction along the edge a -> b
+        t = (ua + lam * (ub - ua) - along[q]) * step[q]
+        if t < 0.0 or t > 1.0:
+            continue  # clamped: no gradient (torch's clamp passes it at the bounds too)
+        gs = g_t[q] * step[q]
+        g_ua = gs * (1.0 - lam)
+        g_ub = gs * lam
+        g_oa = gs * (ub - ua) * (lam - 1.0) / denom
+        g_ob = -gs * (ub - ua) * lam / denom
+        g_ax, g_ay, g_bx, g_by = (g_ua, g_oa, g_ub, g_ob) if h else (g_oa, g_ua, g_ob, g_ub)
+        ia, ib = va[q], vb[q]
+        out[ia, 0] += g_ax * dax_x
+        out[ia, 1] += g_ay * day_y
+        out[ia, 3] += g_ax * dax_w + g_ay * day_w
+        out[ib, 0] += g_bx * dbx_x
+        out[ib, 1] += g_by * dby_y
+        out[ib, 3] += g_bx * dbx_w + g_by * dby_w
 
 
 class CrossingFunction(torch.autograd.Function):
-    """(table (N * V, 4) clip coordinates, EdgeCrossings fields) -> t (Q,) (``crossing_fraction``)."""
+    """(table (M, 4) clip coordinates, EdgeCrossings fields) -> t (Q,) (``crossing_fraction``)."""
 
     @staticmethod
-    def forward(ctx, table, va, vb, hz, ortho, along, step, height, width, w_eps, num_v):
+    def forward(ctx, table, va, vb, hz, ortho, along, step, height, width, w_eps):
         t = table.detach().contiguous()
         args = (va.numpy(), vb.numpy(), hz.numpy(), ortho.to(torch.float64).numpy(),
                 along.to(torch.float64).numpy(), step.to(torch.float64).numpy())
         ctx.save_for_backward(t)
         ctx.args = args
-        ctx.hw = (height, width, w_eps, num_v)
+        ctx.hw = (height, width, w_eps)
         return torch.from_numpy(crossing_fwd(t.numpy(), *args, height, width, w_eps))
 
     @staticmethod
     def backward(ctx, g_t):
         (t,) = ctx.saved_tensors
-        h, w, eps, num_v = ctx.hw
+        h, w, eps = ctx.hw
         g = np.zeros((t.shape[0], 4), t.numpy().dtype)
-        crossing_bwd(g, t.numpy(), *ctx.args, g_t.to(t.dtype).contiguous().numpy(), h, w, eps,
-                     *crossing_chunks(ctx.args[0], num_v), num_v)
-        return (torch.from_numpy(g),) + (None,) * 10
+        crossing_bwd(g, t.numpy(), *ctx.args, g_t.to(t.dtype).contiguous().numpy(), h, w, eps)
+        return (torch.from_numpy(g),) + (None,) * 9
 
 
 # ----------------------------------------------------------------------------- foreground-only interpolation
@@ -944,8 +913,7 @@ class VertexColorRGBAFunction(torch.autograd.Function):
             g_tab = _bary_bwd(t_np, rast._corner.numpy(), fg_pix, h, w, bary, zndc, g_bary.astype(t_np.dtype), zndc,
                               False, *pixel_chunks(fg_pix, h * w, num_v), num_v)
             if args is not None:
-                crossing_bwd(g_tab, t_np, *args, g_t.astype(t_np.dtype), h, w, w_eps,
-                             *crossing_chunks(args[0], num_v), num_v)
+                crossing_bwd(g_tab, t_np, *args, g_t.astype(t_np.dtype), h, w, w_eps)
             g_table = torch.from_numpy(g_tab)
         return g_table, (torch.from_numpy(g_col) if want_col else None), None, None, None, None
 

@@ -209,8 +209,7 @@ def crossing_fraction(ec: EdgeCrossings, clip: torch.Tensor, resolution: tuple[i
     from . import raster as _raster
     if clip.device.type == "cpu" and _raster.FUSED:
         from ._fused import CrossingFunction
-        return CrossingFunction.apply(table, ec.va, ec.vb, ec.horizontal, ec.ortho, ec.along, ec.step, h, w, _W_EPS,
-                                      clip.shape[1])
+        return CrossingFunction.apply(table, ec.va, ec.vb, ec.horizontal, ec.ortho, ec.along, ec.step, h, w, _W_EPS)
     ax, ay = _screen(table[ec.va], h, w)
     bx, by = _screen(table[ec.vb], h, w)
     hz = ec.horizontal
