@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from numba import njit, prange
 
-from ._kernels import bary_at, edge_rows, pixel_row_col
+from ._kernels import edge_rows, pixel_view_row_col
 
 
 def _chunks(p: int) -> int:
@@ -77,19 +77,6 @@ class TransformFunction(torch.autograd.Function):
 
 
 # ----------------------------------------------------------------------------- barycentrics
-@njit(parallel=True, cache=True)
-def _bary_fwd(table, corner, fg_pix, height, width):
-    p_total = corner.shape[0]
-    bary = np.empty((p_total, 3), table.dtype)
-    zndc = np.empty(p_total, table.dtype)
-    for p in prange(p_total):
-        row, col = pixel_row_col(fg_pix[p], height, width)
-        b0, b1, b2, zn = bary_at(table, corner[p, 0], corner[p, 1], corner[p, 2], row, col, height, width)
-        bary[p, 0], bary[p, 1], bary[p, 2] = b0, b1, b2
-        zndc[p] = zn
-    return bary, zndc
-
-
 @njit(cache=True)
 def sum_buffers(acc):
     """acc (K, M, C) -> (M, C) summed over K (numba's ``sum(axis=0)`` is several times slower)."""
@@ -132,10 +119,12 @@ def pixel_chunks(fg_pix: np.ndarray, pix_per_view: int, num_v: int, n_chunks: in
 
 
 @njit(parallel=True, cache=True)
-def _bary_bwd(table, corner, fg_pix, height, width, bary, zndc, g_bary, g_zndc, has_gz,
+def _bary_bwd(table, vidx, fg_pix, height, width, bary, zndc, g_bary, g_zndc, has_gz,
               bounds, priv_view, priv_end, num_v):
-    """Gradient (M, 4) of :func:`_bary_fwd` w.r.t. table for upstream g_bary (P, 3) and, when
-    ``has_gz``, g_zndc (P,); chunks and private views as :func:`pixel_chunks` gives them."""
+    """Gradient (N * V, 4) of the barycentrics and NDC depth (``_kernels.bary_at`` of each
+    foreground pixel's triangle, vertices vidx (P, 3) of its view's rows n * V + v) w.r.t. table
+    for upstream g_bary (P, 3) and, when ``has_gz``, g_zndc (P,); chunks and private views as
+    :func:`pixel_chunks` gives them."""
     n_chunks = bounds.shape[0] - 1
     out = np.zeros((table.shape[0], 4), table.dtype)
     priv = np.zeros((n_chunks, num_v, 4), table.dtype)
@@ -153,18 +142,19 @@ def _bary_bwd(table, corner, fg_pix, height, width, bary, zndc, g_bary, g_zndc, 
                 buf = out
                 off = 0
             prev = -1
-            row = col = 0
+            row = col = base = 0
             for p in range(lo, hi):
                 pix = fg_pix[p]
                 # foreground pixels are sorted: step along the row, a division only per new row
                 if prev >= 0 and pix - prev < width - col:
                     col += pix - prev
                 else:
-                    row, col = pixel_row_col(pix, height, width)
+                    view, row, col = pixel_view_row_col(pix, height, width)
+                    base = view * num_v
                 prev = pix
                 px = (2.0 * col + 1.0) * inv_w - 1.0
                 py = 1.0 - (2.0 * row + 1.0) / height
-                i0, i1, i2 = corner[p, 0], corner[p, 1], corner[p, 2]
+                i0, i1, i2 = base + vidx[p, 0], base + vidx[p, 1], base + vidx[p, 2]
                 a0, a1, a2, d0, d1, d2 = edge_rows(table, i0, i1, i2, px, py)
                 s = (a1 * d2 - a2 * d1) + (a2 * d0 - a0 * d2) + (a0 * d1 - a1 * d0)
                 if abs(s) <= 1e-30:
@@ -218,25 +208,21 @@ def _bary_bwd(table, corner, fg_pix, height, width, bary, zndc, g_bary, g_zndc, 
 
 
 class BaryFunction(torch.autograd.Function):
-    """(table (N * V, 4) clip coords, corner (P, 3) rows of table, fg_pix (P,) into (N, H, W))
-    -> bary (P, 3), zndc (P,)."""
+    """(table (N * V, 4) clip coords, vidx (P, 3) vertex indices, fg_pix (P,) into (N, H, W))
+    -> bary (P, 3), zndc (P,), whose values ``_kernels.compact_bary`` computed (``pre``); this
+    adds their gradient."""
 
     @staticmethod
-    def forward(ctx, table, corner, fg_pix, height, width, pre, num_v):
-        if pre is None:
-            t = table.detach().contiguous().numpy()
-            bary, zndc = _bary_fwd(t, corner.numpy(), fg_pix.numpy(), height, width)
-            bary_t, zndc_t = torch.from_numpy(bary), torch.from_numpy(zndc)
-        else:  # forward values already computed (``_kernels.compact_bary``)
-            bary_t, zndc_t = pre
-        ctx.save_for_backward(table, corner, fg_pix, bary_t, zndc_t)
+    def forward(ctx, table, vidx, fg_pix, height, width, pre, num_v):
+        bary_t, zndc_t = pre
+        ctx.save_for_backward(table, vidx, fg_pix, bary_t, zndc_t)
         ctx.hw = (height, width)
         ctx.num_v = num_v  # vertices per view (table rows n * V + v)
         return bary_t, zndc_t
 
     @staticmethod
     def backward(ctx, g_bary, g_zndc):
-        table, corner, fg_pix, bary, zndc = ctx.saved_tensors
+        table, vidx, fg_pix, bary, zndc = ctx.saved_tensors
         if not ctx.needs_input_grad[0]:
             return None, None, None, None, None, None, None
         gb = torch.zeros_like(bary) if g_bary is None else g_bary.to(table.dtype).contiguous()
@@ -245,7 +231,7 @@ class BaryFunction(torch.autograd.Function):
         t = table.detach().contiguous().numpy()
         fp = fg_pix.numpy()
         h, w = ctx.hw
-        g = _bary_bwd(t, corner.numpy(), fp, h, w, bary.numpy(), zndc.numpy(), gb.numpy(), gz.numpy(), has_gz,
+        g = _bary_bwd(t, vidx.numpy(), fp, h, w, bary.numpy(), zndc.numpy(), gb.numpy(), gz.numpy(), has_gz,
                       *pixel_chunks(fp, h * w, ctx.num_v), ctx.num_v)
         return torch.from_numpy(g), None, None, None, None, None, None
 
@@ -910,7 +896,7 @@ class VertexColorRGBAFunction(torch.autograd.Function):
         if want_table:
             t_np = table.detach().contiguous().numpy()
             zndc = rast._fg_zndc.detach().numpy()
-            g_tab = _bary_bwd(t_np, rast._corner.numpy(), fg_pix, h, w, bary, zndc, g_bary.astype(t_np.dtype), zndc,
+            g_tab = _bary_bwd(t_np, vidx, fg_pix, h, w, bary, zndc, g_bary.astype(t_np.dtype), zndc,
                               False, *pixel_chunks(fg_pix, h * w, num_v), num_v)
             if args is not None:
                 crossing_bwd(g_tab, t_np, *args, g_t.astype(t_np.dtype), h, w, w_eps)

@@ -324,11 +324,11 @@ def divmod_fast(a, b, inv_b):
 
 
 @njit(cache=True, inline="always")
-def pixel_row_col(pix, height, width):
-    """(row, col) of flat pixel index ``pix`` into (N, H, W)."""
+def pixel_view_row_col(pix, height, width):
+    """(view, row, col) of flat pixel index ``pix`` into (N, H, W)."""
     q, col = divmod_fast(pix, width, 1.0 / width)
-    _, row = divmod_fast(q, height, 1.0 / height)
-    return row, col
+    view, row = divmod_fast(q, height, 1.0 / height)
+    return view, row, col
 
 
 @njit(cache=True, inline="always")
@@ -363,9 +363,9 @@ def bary_at(table, i0, i1, i2, row, col, height, width):
 
 @njit(parallel=True, cache=True)
 def compact_bary(tri_id, fg_count, faces, num_v, table, band_rows, order, with_bary):
-    """Foreground pixels of tri_id in flat order: fg_pix (P,), fg_face (P,), corner (P, 3)
-    rows of ``table`` (n * V + v), vidx (P, 3) vertex indices (``faces[fg_face]``), and when
-    ``with_bary`` bary (P, 3), zndc (P,) in table's dtype."""
+    """Foreground pixels of tri_id in flat order: fg_pix (P,), fg_face (P,), vidx (P, 3) vertex
+    indices (``faces[fg_face]``), and when ``with_bary`` the barycentrics bary (P, 3) and NDC
+    depth zndc (P,) from ``table`` (N * V, 4) (rows n * V + v), in table's dtype."""
     n_views, height, width = tri_id.shape
     n_bands = (height + band_rows - 1) // band_rows
     n_tasks = n_views * n_bands
@@ -374,7 +374,6 @@ def compact_bary(tri_id, fg_count, faces, num_v, table, band_rows, order, with_b
     p_total = off[n_tasks]
     fg_pix = np.empty(p_total, np.int64)
     fg_face = np.empty(p_total, np.int64)
-    corner = np.empty((p_total, 3), np.int64)
     vidx = np.empty((p_total, 3), np.int64)
     nb = p_total if with_bary else 0
     bary = np.empty((nb, 3), table.dtype)
@@ -397,9 +396,6 @@ def compact_bary(tri_id, fg_count, faces, num_v, table, band_rows, order, with_b
                 i2 = n * num_v + faces[f, 2]
                 fg_pix[p] = pix
                 fg_face[p] = f
-                corner[p, 0] = i0
-                corner[p, 1] = i1
-                corner[p, 2] = i2
                 vidx[p, 0] = faces[f, 0]
                 vidx[p, 1] = faces[f, 1]
                 vidx[p, 2] = faces[f, 2]
@@ -410,7 +406,7 @@ def compact_bary(tri_id, fg_count, faces, num_v, table, band_rows, order, with_b
                     bary[p, 2] = b2
                     zndc[p] = zn
                 p += 1
-    return fg_pix, fg_face, corner, vidx, bary, zndc
+    return fg_pix, fg_face, vidx, bary, zndc
 
 
 def task_order(n_tasks: int) -> np.ndarray:

@@ -208,28 +208,26 @@ def rasterize(clip: torch.Tensor, faces: torch.Tensor, resolution: int | tuple[i
         depth = np.full((n, h, w), np.inf, np.float32)
         fg_pix_np = np.zeros(0, np.int64)
         fg_face_np = np.zeros(0, np.int64)
-        corner_np = vidx_np = np.zeros((0, 3), np.int64)
-        pre = None
-        if fused:
-            pre = (torch.zeros(0, 3, dtype=clip.dtype), torch.zeros(0, dtype=clip.dtype))
+        vidx_np = np.zeros((0, 3), np.int64)
+        pre = (torch.zeros(0, 3, dtype=clip.dtype), torch.zeros(0, dtype=clip.dtype))
     else:
         ids, depth, fg_count, order = _kernels.triangle_ids_full(cnp, fnp, h, w, BAND_ROWS)
         # foreground compaction, and on CPU the barycentrics' forward values, in one pass
         tnp = table.detach().contiguous().numpy() if fused else cnp.reshape(n * v, 4)
-        fg_pix_np, fg_face_np, corner_np, vidx_np, b_np, z_np = _kernels.compact_bary(
+        fg_pix_np, fg_face_np, vidx_np, b_np, z_np = _kernels.compact_bary(
             ids, fg_count, fnp, v, tnp, BAND_ROWS, order, fused)
         pre = (torch.from_numpy(b_np), torch.from_numpy(z_np)) if fused else None
     tri_id = torch.from_numpy(ids).to(device)
     depth_t = torch.from_numpy(depth).to(device)
     fg_pix = torch.from_numpy(fg_pix_np).to(device)
     fg_face = torch.from_numpy(fg_face_np).to(device)
-    corner = torch.from_numpy(corner_np).to(device)                  # (P, 3) rows of clip.view(N*V, 4)
+    vidx = torch.from_numpy(vidx_np).to(device)                     # (P, 3) faces[fg_face]
     if fused:
-        bary, zndc = BaryFunction.apply(table, corner, fg_pix, h, w, pre, v)
+        bary, zndc = BaryFunction.apply(table, vidx, fg_pix, h, w, pre, v)
     else:
+        corner = vidx + (fg_pix // (h * w))[:, None] * v               # rows of clip.view(N*V, 4)
         px, py = pixel_ndc(fg_pix, h, w, clip.dtype)
         bary, zndc = perspective_barycentrics(table[corner.reshape(-1)].view(-1, 3, 4), px, py)
     r = Raster(tri_id, depth_t, fg_pix, fg_face, bary, zndc, faces, clip)
-    r._corner = corner
-    r._vidx_cache = (faces, faces._version, torch.from_numpy(vidx_np).to(device))  # corner_index(faces)
+    r._vidx_cache = (faces, faces._version, vidx)  # corner_index(faces)
     return r

@@ -201,7 +201,7 @@ def test_bary_backward_chunk_splits_agree(example_object):
     bary, zndc = rast._fg_bary.detach().numpy(), rast._fg_zndc.detach().numpy()
     rng = np.random.default_rng(0)
     g_bary, g_z = rng.random(bary.shape), rng.random(zndc.shape)
-    args = (table, rast._corner.numpy(), fg, 40, 40, bary, zndc, g_bary, g_z, True)
+    args = (table, rast.corner_index(rast._faces).numpy(), fg, 40, 40, bary, zndc, g_bary, g_z, True)
     results = []
     for k in (1, 2, 3, 7):
         bounds, priv_view, priv_end = _fused.pixel_chunks(fg, 1600, num_v, k)
