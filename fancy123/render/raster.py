@@ -47,6 +47,20 @@ def face_index_range(faces: torch.Tensor) -> tuple[int, int]:
     return rng
 
 
+_INT32_CACHE: list = []
+
+
+def faces_int32(faces: torch.Tensor) -> np.ndarray:
+    """(F, 3) int32 numpy copy of ``faces`` for the id search, remembered for the last tensor
+    (as :func:`face_index_range`: an optimisation loop renders the same faces every step)."""
+    c = _INT32_CACHE
+    if c and c[0] is faces and c[1] == faces._version:
+        return c[2]
+    out = faces.to("cpu", torch.int32).contiguous().numpy()
+    c[:] = [faces, faces._version, out]
+    return out
+
+
 def pixel_ndc(flat_pix: torch.Tensor, height: int, width: int, dtype) -> tuple[torch.Tensor, torch.Tensor]:
     """NDC (x, y) of pixel centres for flat pixel indices into (N, H, W); each (P,)."""
     col = (flat_pix % width).to(dtype)
@@ -199,7 +213,7 @@ def rasterize(clip: torch.Tensor, faces: torch.Tensor, resolution: int | tuple[i
     device = clip.device
     faces = faces.to(device=device, dtype=torch.int64)
     cnp = clip.detach().to("cpu", torch.float32).contiguous().numpy()
-    fnp = faces.to("cpu", torch.int32).contiguous().numpy()
+    fnp = faces_int32(faces)
     n_faces = fnp.shape[0]
     fused = device.type == "cpu" and FUSED
     table = clip.reshape(n * v, 4)
