@@ -1,0 +1,76 @@
+"""CPU time of the renderer's 6-view forward + backward (the ``mv6_320_fwd_bwd_ms`` case of
+``renderer.py``), for comparing code versions on a shared virtual machine.
+
+Wall time on a VM moves with the host's load (CPU steal, shared caches); the process's CPU
+time (user + system, both threads) moves much less, so it is the better measure of how much
+work a change saves. Both are recorded per call, with the steal seen during the run.
+
+To compare two commits, run the script from a worktree of each, alternating:
+
+    git worktree add /tmp/old <commit>
+    for i in 1 2 3; do
+        (cd /tmp/old && python benchmarks/renderer_cpu_time.py --json /tmp/old_$i.json)
+        python benchmarks/renderer_cpu_time.py --json /tmp/new_$i.json
+    done
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path[:0] = [str(HERE.parent), str(HERE)]  # this checkout's fancy123 (not an installed one)
+
+from renderer import cpu_ticks, fwd_bwd, fwd_bwd_target, subdivide_to  # noqa: E402
+
+from fancy123 import paths  # noqa: E402
+from fancy123.conventions import get_convention  # noqa: E402
+from fancy123.io.mesh import load_gso_object  # noqa: E402
+
+
+def cpu_seconds() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", type=Path, required=True)
+    ap.add_argument("--object", type=Path, default=paths.EXAMPLE_OBJECT)
+    ap.add_argument("--faces", type=int, default=50_000)
+    ap.add_argument("--repeats", type=int, default=21)
+    args = ap.parse_args()
+
+    mesh = subdivide_to(load_gso_object(args.object), args.faces)
+    cams = get_convention("instantmesh").mv_cameras()
+    target = fwd_bwd_target(mesh, cams)
+    for _ in range(3):  # compile / warm caches
+        fwd_bwd(mesh, cams, target)
+    steal0, total0 = cpu_ticks()
+    wall, cpu = [], []
+    for _ in range(args.repeats):
+        c0, t0 = cpu_seconds(), time.perf_counter()
+        fwd_bwd(mesh, cams, target)
+        wall.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((cpu_seconds() - c0) * 1e3)
+    steal1, total1 = cpu_ticks()
+    import fancy123
+    result = {
+        "faces": int(mesh.num_faces), "views": len(cams), "res": list(cams.resolution),
+        "wall_ms": {"median": statistics.median(wall), "min": min(wall)},
+        "cpu_ms": {"median": statistics.median(cpu), "min": min(cpu)},
+        "steal_pct": 100.0 * (steal1 - steal0) / max(1, total1 - total0),
+        "fancy123": str(Path(fancy123.__file__).resolve().parent),
+    }
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
