@@ -634,26 +634,32 @@ def _aa_apply(img, near, far, t):
     return delta
 
 
+@njit(cache=True, inline="always")
+def _pair_grads(g_out, near, far, t, delta, q, big_g, g_t):
+    """Pair q's share of the blend's gradient: big_g[q] (C,), what the near pixel's input
+    gains and the far one's loses, and g_t[q], the gradient of its crossing fraction."""
+    tq = t[q]
+    far_side = tq >= 0.5
+    wf = tq - 0.5 if far_side else 0.0
+    wn = 0.0 if far_side else 0.5 - tq
+    s = 0.0
+    for c in range(g_out.shape[1]):
+        gf = g_out[far[q], c]
+        gn = g_out[near[q], c]
+        big_g[q, c] = gf * wf - gn * wn
+        s += delta[q, c] * (gf if far_side else gn)
+    g_t[q] = s
+
+
 @njit(cache=True)
 def _aa_grads(g_out, near, far, t, delta):
     """Per pair: G (Q, C), the gradient the near pixel's input gains (the far one's loses it),
     and g_t (Q,)."""
     q_total = near.shape[0]
-    c_dim = g_out.shape[1]
-    big_g = np.empty((q_total, c_dim), g_out.dtype)
+    big_g = np.empty((q_total, g_out.shape[1]), g_out.dtype)
     g_t = np.empty(q_total, g_out.dtype)
     for q in range(q_total):
-        tq = t[q]
-        far_side = tq >= 0.5
-        wf = tq - 0.5 if far_side else 0.0
-        wn = 0.0 if far_side else 0.5 - tq
-        s = 0.0
-        for c in range(c_dim):
-            gf = g_out[far[q], c]
-            gn = g_out[near[q], c]
-            big_g[q, c] = gf * wf - gn * wn
-            s += delta[q, c] * (gf if far_side else gn)
-        g_t[q] = s
+        _pair_grads(g_out, near, far, t, delta, q, big_g, g_t)
     return big_g, g_t
 
 
@@ -768,23 +774,12 @@ def _composite_aa_bwd(g_out, fg_pix, near, far, near_fg, far_fg, t, delta, pa, w
     Chunks of the foreground list apply the pairs touching their rows, in pair order."""
     q_total = near.shape[0]
     p_total = fg_pix.shape[0]
-    n_ch = g_out.shape[1]
-    big_g = np.empty((q_total, n_ch), g_out.dtype)  # what the near pixel's input gains, the far one's loses
+    big_g = np.empty((q_total, g_out.shape[1]), g_out.dtype)
     g_t = np.empty(q_total, g_out.dtype)
     q_step = (q_total + n_chunks - 1) // n_chunks
     for ch in prange(n_chunks):
         for q in range(ch * q_step, min(q_total, (ch + 1) * q_step)):
-            tq = t[q]
-            far_side = tq >= 0.5
-            wf = tq - 0.5 if far_side else 0.0
-            wn = 0.0 if far_side else 0.5 - tq
-            s = 0.0
-            for c in range(n_ch):
-                gf = g_out[far[q], c]
-                gn = g_out[near[q], c]
-                big_g[q, c] = gf * wf - gn * wn
-                s += delta[q, c] * (gf if far_side else gn)
-            g_t[q] = s
+            _pair_grads(g_out, near, far, t, delta, q, big_g, g_t)
     g_fg = np.empty((p_total if want_col else 0, c_dim), g_out.dtype)
     if want_col:
         p_step = (p_total + n_chunks - 1) // n_chunks
