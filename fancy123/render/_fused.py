@@ -502,14 +502,20 @@ def crossing_bwd(out, table, va, vb, hz, ortho, along, step, g_t, height, width,
         out[ib, 3] += g_bx * dbx_w + g_by * dby_w
 
 
+def crossing_arrays(va, vb, hz, ortho, along, step) -> tuple:
+    """The EdgeCrossings fields :func:`crossing_fwd` / :func:`crossing_bwd` take, as numpy
+    arrays (pixel-unit fields in float64)."""
+    return (va.numpy(), vb.numpy(), hz.numpy(), ortho.to(torch.float64).numpy(),
+            along.to(torch.float64).numpy(), step.to(torch.float64).numpy())
+
+
 class CrossingFunction(torch.autograd.Function):
     """(table (M, 4) clip coordinates, EdgeCrossings fields) -> t (Q,) (``crossing_fraction``)."""
 
     @staticmethod
     def forward(ctx, table, va, vb, hz, ortho, along, step, height, width, w_eps):
         t = table.detach().contiguous()
-        args = (va.numpy(), vb.numpy(), hz.numpy(), ortho.to(torch.float64).numpy(),
-                along.to(torch.float64).numpy(), step.to(torch.float64).numpy())
+        args = crossing_arrays(va, vb, hz, ortho, along, step)
         ctx.save_for_backward(t)
         ctx.args = args
         ctx.hw = (height, width, w_eps)
@@ -803,6 +809,22 @@ def _composite_aa_bwd(g_out, fg_pix, near, far, near_fg, far_fg, t, delta, pa, w
     return g_fg, g_t
 
 
+def composite_aa(fg_col, fg_pix, n_pix, width, bg, pairs, t):
+    """:func:`_composite_aa_fwd` with its chunking: numpy fg_col (P, C), fg_pix (P,), bg (C,),
+    pairs = (near, far, near_fg, far_fg) (Q,) each, t (Q,). Returns the image (n_pix, C + 1),
+    delta (Q, C + 1) and pa (Q,), the last two for :func:`composite_aa_grads`."""
+    pa = np.minimum(pairs[0], pairs[1])
+    out, delta = _composite_aa_fwd(fg_col, fg_pix, n_pix, bg, 4 * max(1, numba.get_num_threads()), *pairs, t, pa,
+                                   width)
+    return out, delta, pa
+
+
+def composite_aa_grads(g_out, fg_pix, width, c_dim, pairs, t, delta, pa, want_col):
+    """:func:`_composite_aa_bwd` for the outputs of :func:`composite_aa`: g_fg (P, C) and g_t (Q,)."""
+    return _composite_aa_bwd(g_out, fg_pix, *pairs, t, delta, pa, width, c_dim, max(1, numba.get_num_threads()),
+                             want_col)
+
+
 class CompositeAAFunction(torch.autograd.Function):
     """Foreground colours (P, C) -> RGBA-like (n_pix, C + 1): colours with alpha 1 on the
     foreground over (bg, 0), then (when pairs are given) the antialias blend with crossing
@@ -813,13 +835,11 @@ class CompositeAAFunction(torch.autograd.Function):
     @staticmethod
     def forward(ctx, fg_col, t, fg_pix, n_pix, width, bg, near, far, near_fg, far_fg):
         col = fg_col.detach().contiguous()
-        tt = t.detach().to(col.dtype).contiguous()
-        pa = torch.minimum(near, far)
-        n_chunks = 4 * max(1, numba.get_num_threads())
-        out, delta = _composite_aa_fwd(col.numpy(), fg_pix.numpy(), n_pix, bg.to(col.dtype).numpy(), n_chunks,
-                                       near.numpy(), far.numpy(), near_fg.numpy(), far_fg.numpy(), tt.numpy(),
-                                       pa.numpy(), width)
-        ctx.save_for_backward(fg_pix, near, far, tt, torch.from_numpy(delta), near_fg, far_fg, pa)
+        tt = t.detach().to(col.dtype).contiguous().numpy()
+        pairs = (near.numpy(), far.numpy(), near_fg.numpy(), far_fg.numpy())
+        out, delta, pa = composite_aa(col.numpy(), fg_pix.numpy(), n_pix, width, bg.to(col.dtype).numpy(), pairs, tt)
+        ctx.save_for_backward(fg_pix)
+        ctx.state = (pairs, tt, delta, pa)
         ctx.dtypes = (fg_col.dtype, t.dtype)
         ctx.c_dim = col.shape[1]
         ctx.width = width
@@ -827,12 +847,11 @@ class CompositeAAFunction(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, g_out):
-        fg_pix, near, far, tt, delta, near_fg, far_fg, pa = ctx.saved_tensors
-        g = g_out.to(delta.dtype).contiguous().numpy()
+        (fg_pix,) = ctx.saved_tensors
+        pairs, tt, delta, pa = ctx.state
+        g = g_out.to(ctx.dtypes[0]).contiguous().numpy()
         want_col = ctx.needs_input_grad[0]
-        g_fg, g_t = _composite_aa_bwd(g, fg_pix.numpy(), near.numpy(), far.numpy(), near_fg.numpy(), far_fg.numpy(),
-                                      tt.numpy(), delta.numpy(), pa.numpy(), ctx.width, ctx.c_dim,
-                                      max(1, numba.get_num_threads()), want_col)
+        g_fg, g_t = composite_aa_grads(g, fg_pix.numpy(), ctx.width, ctx.c_dim, pairs, tt, delta, pa, want_col)
         g_col = torch.from_numpy(g_fg).to(ctx.dtypes[0]) if want_col else None
         g_tt = torch.from_numpy(g_t).to(ctx.dtypes[1]) if ctx.needs_input_grad[1] else None
         return g_col, g_tt, None, None, None, None, None, None, None, None
@@ -856,18 +875,15 @@ class VertexColorRGBAFunction(torch.autograd.Function):
         bary = rast._fg_bary.detach().numpy()
         fg = _interp_fg_fwd(col.numpy(), vidx, bary)
         if ec is not None:
-            args = (ec.va.numpy(), ec.vb.numpy(), ec.horizontal.numpy(), ec.ortho.to(torch.float64).numpy(),
-                    ec.along.to(torch.float64).numpy(), ec.step.to(torch.float64).numpy())
+            args = crossing_arrays(ec.va, ec.vb, ec.horizontal, ec.ortho, ec.along, ec.step)
             t = crossing_fwd(t_np, *args, h, w, w_eps).astype(fg.dtype)
             pairs = (ec.near.numpy(), ec.far.numpy(), ec.near_fg.numpy(), ec.far_fg.numpy())
         else:
             args = None
             t = np.zeros(0, fg.dtype)
             pairs = (np.zeros(0, np.int64),) * 4
-        pa = np.minimum(pairs[0], pairs[1])
         fg_pix = rast._fg_pix.numpy()
-        out, delta = _composite_aa_fwd(fg, fg_pix, n * h * w, bg.to(col.dtype).numpy(),
-                                       4 * max(1, numba.get_num_threads()), *pairs, t, pa, w)
+        out, delta, pa = composite_aa(fg, fg_pix, n * h * w, w, bg.to(col.dtype).numpy(), pairs, t)
         ctx.save_for_backward(table, col)
         ctx.state = (rast, args, t, pairs, pa, delta, w_eps)
         return torch.from_numpy(out)
@@ -881,8 +897,7 @@ class VertexColorRGBAFunction(torch.autograd.Function):
         num_v = rast.num_vertices
         fg_pix = rast._fg_pix.numpy()
         g = g_out.to(col.dtype).contiguous().numpy()
-        g_fg, g_t = _composite_aa_bwd(g, fg_pix, *pairs, t, delta, pa, w, col.shape[1],
-                                      max(1, numba.get_num_threads()), True)
+        g_fg, g_t = composite_aa_grads(g, fg_pix, w, col.shape[1], pairs, t, delta, pa, True)
         vidx = rast.corner_index(rast._faces).numpy()
         bary = rast._fg_bary.detach().numpy()
         g_col, g_bary = _interp_fg_bwd(g_fg, col.numpy(), vidx, bary, col.shape[0], _chunks(vidx.shape[0]),

@@ -34,31 +34,30 @@ def check_clip_faces(clip: torch.Tensor, faces: torch.Tensor) -> None:
             raise ValueError(f"face indices out of range [0, {clip.shape[1]}) (min {lo}, max {hi})")
 
 
+def _for_last_faces(store: list, faces: torch.Tensor, compute):
+    """``compute(faces)``, remembered in ``store`` for the last faces tensor and version (an
+    optimisation loop renders the same faces hundreds of times; holding the tensor keeps its
+    storage from being reused by another)."""
+    if store and store[0] is faces and store[1] == faces._version:
+        return store[2]
+    value = compute(faces)
+    store[:] = [faces, faces._version, value]
+    return value
+
+
 _RANGE_CACHE: list = []
-
-
-def face_index_range(faces: torch.Tensor) -> tuple[int, int]:
-    """(min, max) of ``faces``, remembered for the last tensor (the same faces are rendered
-    hundreds of times by an optimisation loop; holding it keeps its storage from being reused)."""
-    if _RANGE_CACHE and _RANGE_CACHE[0] is faces and _RANGE_CACHE[1] == faces._version:
-        return _RANGE_CACHE[2]
-    rng = (int(faces.min()), int(faces.max()))
-    _RANGE_CACHE[:] = [faces, faces._version, rng]
-    return rng
-
-
 _INT32_CACHE: list = []
 
 
+def face_index_range(faces: torch.Tensor) -> tuple[int, int]:
+    """(min, max) of ``faces`` (remembered for the last faces tensor)."""
+    return _for_last_faces(_RANGE_CACHE, faces, lambda f: (int(f.min()), int(f.max())))
+
+
 def faces_int32(faces: torch.Tensor) -> np.ndarray:
-    """(F, 3) int32 numpy copy of ``faces`` for the id search, remembered for the last tensor
-    (as :func:`face_index_range`: an optimisation loop renders the same faces every step)."""
-    c = _INT32_CACHE
-    if c and c[0] is faces and c[1] == faces._version:
-        return c[2]
-    out = faces.to("cpu", torch.int32).contiguous().numpy()
-    c[:] = [faces, faces._version, out]
-    return out
+    """(F, 3) int32 numpy copy of ``faces`` for the id search (remembered for the last faces
+    tensor)."""
+    return _for_last_faces(_INT32_CACHE, faces, lambda f: f.to("cpu", torch.int32).contiguous().numpy())
 
 
 def pixel_ndc(flat_pix: torch.Tensor, height: int, width: int, dtype) -> tuple[torch.Tensor, torch.Tensor]:
