@@ -132,13 +132,19 @@ def cpu_model() -> str:
     return platform.processor()
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def benchmark_args(doc: str, faces: int, repeats: int) -> argparse.ArgumentParser:
+    """The options the renderer benchmarks share: --json, --object, --faces, --repeats."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, required=True)
     ap.add_argument("--object", type=Path, default=paths.EXAMPLE_OBJECT)
-    ap.add_argument("--faces", type=int, default=100_000)
+    ap.add_argument("--faces", type=int, default=faces)
+    ap.add_argument("--repeats", type=int, default=repeats)
+    return ap
+
+
+def main() -> None:
+    ap = benchmark_args(__doc__, faces=100_000, repeats=15)
     ap.add_argument("--res", type=int, default=512)
-    ap.add_argument("--repeats", type=int, default=15)
     args = ap.parse_args()
 
     steal0, total0 = cpu_ticks()

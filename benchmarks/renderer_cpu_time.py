@@ -15,7 +15,6 @@ To compare two commits, run the script from a worktree of each, alternating:
 """
 from __future__ import annotations
 
-import argparse
 import json
 import resource
 import statistics
@@ -26,9 +25,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE.parent), str(HERE)]  # this checkout's fancy123 (not an installed one)
 
-from renderer import cpu_ticks, fwd_bwd, fwd_bwd_target, subdivide_to  # noqa: E402
+from renderer import benchmark_args, cpu_ticks, fwd_bwd, fwd_bwd_target, subdivide_to  # noqa: E402
 
-from fancy123 import paths  # noqa: E402
 from fancy123.conventions import get_convention  # noqa: E402
 from fancy123.io.mesh import load_gso_object  # noqa: E402
 
@@ -39,12 +37,7 @@ def cpu_seconds() -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--json", type=Path, required=True)
-    ap.add_argument("--object", type=Path, default=paths.EXAMPLE_OBJECT)
-    ap.add_argument("--faces", type=int, default=50_000)
-    ap.add_argument("--repeats", type=int, default=21)
-    args = ap.parse_args()
+    args = benchmark_args(__doc__, faces=50_000, repeats=21).parse_args()
 
     mesh = subdivide_to(load_gso_object(args.object), args.faces)
     cams = get_convention("instantmesh").mv_cameras()
