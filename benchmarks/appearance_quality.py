@@ -17,6 +17,7 @@ import json
 import time
 from pathlib import Path
 
+import fancy123  # noqa: F401  (first: sets the OpenMP wait policy before torch loads)
 import torch
 from omegaconf import OmegaConf
 

@@ -14,6 +14,7 @@ import statistics
 import time
 from pathlib import Path
 
+import fancy123  # noqa: F401  (first: sets the OpenMP wait policy before torch loads)
 import torch
 
 from appearance_quality import DEV_OBJECTS, copy_state, load_case

@@ -11,7 +11,11 @@ and colours),
 ``embree_ms`` (the same id image by trimesh's embreex ray caster, BVH built beforehand; timed
 alternately with ``raster_ms`` so the ratio is a same-load one) and
 ``id_agreement``. ``mv6_320_fwd_bwd_ms``: forward + backward at 6 InstantMesh views of 320x320
-on a ~50k-face mesh. ``textured_24x512_ms``: a no-grad ``render_rgba`` of the bundled (textured,
+on a ~50k-face mesh of the kind the enhancers render: the object re-meshed closed by marching
+cubes (as the simulated backbone does, and as InstantMesh's FlexiCubes output is), vertex
+colours from its texture. ``mv6_subdivided_fwd_bwd_ms``: the same on the object midpoint-
+subdivided to ~50k faces (``subdivide_to``; its partial last round leaves T-junctions, whose
+unmatched edges all count as silhouettes, so it blends about four times as many pixel pairs). ``textured_24x512_ms``: a no-grad ``render_rgba`` of the bundled (textured,
 UV-mapped) object at 24 views of 512x512 in chunks of 8, as the evaluation renders. Medians over
 repeats after a warm-up (numba compiled and cached).
 """
@@ -20,8 +24,10 @@ from __future__ import annotations
 import os
 
 # torch's and numba's OpenMP pools are separate libgomp copies; spinning idle threads of one
-# steal the 2 cores from the other. Passive waiting must be set before torch is imported.
+# steal the 2 cores from the other. Passive waiting with a short spin (as ``fancy123`` sets
+# them; see its ``__init__``) must be set before torch is imported.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+os.environ.setdefault("GOMP_SPINCOUNT", "20000")
 
 import argparse
 import json
@@ -35,6 +41,7 @@ import torch
 import trimesh
 
 from fancy123 import paths
+from fancy123.backbones import defects
 from fancy123.cameras import Cameras
 from fancy123.conventions import get_convention
 from fancy123.io.mesh import load_gso_object
@@ -67,6 +74,22 @@ def subdivide_to(mesh: Mesh, target_faces: int) -> Mesh:
     else:
         colors = torch.full_like(verts, 0.7)
     return Mesh(verts, faces, vertex_colors=colors.contiguous())
+
+
+def remesh_to(mesh: Mesh, target_faces: int, tolerance: float = 0.05) -> Mesh:
+    """The surface of ``mesh`` re-meshed closed (winding number + marching cubes, the
+    simulated backbone's ``winding_number_remesh``) to between ``target_faces`` and
+    ``(1 + tolerance) * target_faces`` faces where the grid allows (the voxel size is rescaled
+    up to four times), with vertex colours transferred from ``mesh``'s texture."""
+    v_np, f_np = mesh.vertices.double().numpy(), mesh.faces.numpy()
+    asked = target_faces
+    for _ in range(4):
+        verts, faces, _ = defects.winding_number_remesh(v_np, f_np, asked)
+        if target_faces <= len(faces) <= (1 + tolerance) * target_faces:
+            break
+        asked = int(asked * target_faces / len(faces) * (1 + 0.5 * tolerance))
+    colors = defects.transfer_colors(mesh, verts).clamp(0, 1)
+    return Mesh(torch.from_numpy(verts), torch.from_numpy(faces).long(), vertex_colors=colors.contiguous())
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -176,10 +199,13 @@ def main() -> None:
     agreement = id_agreement(rasterize(clip, mesh.faces, args.res).tri_id.numpy(), ref)
 
     conv = get_convention("instantmesh")
-    mesh50 = subdivide_to(base, args.faces // 2)
     mv = conv.mv_cameras()
+    mesh50 = remesh_to(base, args.faces // 2)
     mv_target = fwd_bwd_target(mesh50, mv)
     mv_ms = median_ms(lambda: fwd_bwd(mesh50, mv, mv_target), args.repeats)
+    sub50 = subdivide_to(base, args.faces // 2)
+    sub_target = fwd_bwd_target(sub50, mv)
+    sub_ms = median_ms(lambda: fwd_bwd(sub50, mv, sub_target), args.repeats)
 
     tex_cams = Cameras.from_orbit([20.0] * 12 + [-10.0] * 12, [30.0 * i for i in range(12)] * 2, 4.0, 512,
                                   fov_y_deg=30.0)
@@ -197,7 +223,9 @@ def main() -> None:
         "raster_ms": raster_ms, "rasterize_ms": rasterize_ms, "render_ms": render_ms,
         "backward_ms": fwd_bwd_ms - render_ms, "fwd_bwd_ms": fwd_bwd_ms,
         "embree_ms": embree_ms, "speedup_vs_embree": embree_ms / raster_ms, "id_agreement": agreement,
-        "mv6_faces": int(mesh50.num_faces), "mv6_320_fwd_bwd_ms": mv_ms,
+        "mv6_faces": int(mesh50.num_faces), "mv6_mesh": "remeshed (marching cubes, closed)",
+        "mv6_320_fwd_bwd_ms": mv_ms,
+        "mv6_subdivided_faces": int(sub50.num_faces), "mv6_subdivided_fwd_bwd_ms": sub_ms,
         "textured_faces": int(base.num_faces), "textured_24x512_ms": textured_ms,
         "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "threads": torch.get_num_threads(),
                     "torch": torch.__version__, "loadavg_1min": os.getloadavg()[0],
