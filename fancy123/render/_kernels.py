@@ -60,18 +60,24 @@ def project_vertices(clip, height, width):
 
 
 @njit(cache=True, inline="always")
+def _pixel_box(xa, ya, xb, yb, xc, yc, height, width):
+    """(r0, r1, c0, c1): the rows and columns of the pixel centres in the triangle's bounding
+    box, clamped to the image (r0 > r1 or c0 > c1: none)."""
+    r0 = max(int(math.ceil(min(ya, min(yb, yc)) - 0.5)), 0)
+    r1 = min(int(math.floor(max(ya, max(yb, yc)) - 0.5)), height - 1)
+    c0 = max(int(math.ceil(min(xa, min(xb, xc)) - 0.5)), 0)
+    c1 = min(int(math.floor(max(xa, max(xb, xc)) - 0.5)), width - 1)
+    return r0, r1, c0, c1
+
+
+@njit(cache=True, inline="always")
 def _raster_tri(zb, ib, fid, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width, after_higher_ids):
     """Z-test one screen triangle (pixel coordinates, NDC depths) into one view's buffers.
 
     Faces drawn in increasing id order keep the earlier one on an exact depth tie; a face
     drawn ``after_higher_ids`` wins a tie against a higher id, so the result is the same."""
-    r0 = max(int(math.ceil(min(ya, min(yb, yc)) - 0.5)), 0)
-    r1 = min(int(math.floor(max(ya, max(yb, yc)) - 0.5)), height - 1)
-    if r0 > r1:
-        return
-    c0 = max(int(math.ceil(min(xa, min(xb, xc)) - 0.5)), 0)
-    c1 = min(int(math.floor(max(xa, max(xb, xc)) - 0.5)), width - 1)
-    if c0 > c1:
+    r0, r1, c0, c1 = _pixel_box(xa, ya, xb, yb, xc, yc, height, width)
+    if r0 > r1 or c0 > c1:
         return  # covers no pixel centre
     area = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
     if area == 0.0 or not math.isfinite(area):
@@ -153,24 +159,18 @@ OCCLUSION_MAX_PIXELS = 16  # deferred faces with bounding boxes up to this many 
 
 
 @njit(cache=True, inline="always")
-def _occluded(zb, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width):
-    """True when the triangle can win no pixel: its nearest vertex is farther than everything
-    already drawn in its bounding box (NDC depth is affine on screen, so no point of the
-    triangle is nearer than its nearest vertex). The margin covers rounding to float32, so a
-    tie is never rejected. Boxes wider than ``OCCLUSION_MAX_PIXELS`` are not tested."""
-    r0 = max(int(math.ceil(min(ya, min(yb, yc)) - 0.5)), 0)
-    r1 = min(int(math.floor(max(ya, max(yb, yc)) - 0.5)), height - 1)
-    c0 = max(int(math.ceil(min(xa, min(xb, xc)) - 0.5)), 0)
-    c1 = min(int(math.floor(max(xa, max(xb, xc)) - 0.5)), width - 1)
-    if r0 > r1 or c0 > c1:
-        return True  # covers no pixel centre
+def _occluded(zb, r0, r1, c0, c1, z_near):
+    """True when a triangle with pixel box (r0, r1, c0, c1) (non-empty) and nearest vertex
+    depth ``z_near`` can win no pixel: it is farther than everything already drawn in the box
+    (NDC depth is affine on screen, so no point of the triangle is nearer than its nearest
+    vertex). The margin covers rounding to float32, so a tie is never rejected. Boxes of more
+    than ``OCCLUSION_MAX_PIXELS`` are not tested."""
     if (r1 - r0 + 1) * (c1 - c0 + 1) > OCCLUSION_MAX_PIXELS:
         return False
     z_far = -np.inf
     for r in range(r0, r1 + 1):
         for c in range(c0, c1 + 1):
             z_far = max(z_far, np.float64(zb[r, c]))
-    z_near = min(za, min(zb_, zc))
     return z_near > z_far + 1e-6 * (1.0 + abs(z_far))
 
 
@@ -235,7 +235,12 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
         zb[:] = np.inf
         ib[:] = -1
         poly = np.empty((4, 4), np.float64)
-        deferred = np.empty(n_faces // n_parts + block, np.int32)
+        # deferred faces: id, pixel box and nearest depth, recorded while the coordinates are
+        # in registers (the second pass then reads this list in order instead of 3 vertex rows)
+        max_deferred = n_faces // n_parts + block
+        d_face = np.empty(max_deferred, np.int32)
+        d_box = np.empty((max_deferred, 4), np.int32)
+        d_near = np.empty(max_deferred, np.float64)
         n_deferred = 0
         for blk in range(part, n_blocks, n_parts):
             for f in range(blk * block, min(n_faces, (blk + 1) * block)):
@@ -247,7 +252,15 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
                     if (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) > 0.0:
                         # clockwise in NDC: facing away under the usual counter-clockwise
                         # winding, so usually hidden; drawn after the others (see below)
-                        deferred[n_deferred] = f
+                        r0, r1, c0, c1 = _pixel_box(xa, ya, xb, yb, xc, yc, height, width)
+                        if r0 > r1 or c0 > c1:
+                            continue  # covers no pixel centre
+                        d_face[n_deferred] = f
+                        d_box[n_deferred, 0] = r0
+                        d_box[n_deferred, 1] = r1
+                        d_box[n_deferred, 2] = c0
+                        d_box[n_deferred, 3] = c1
+                        d_near[n_deferred] = min(scr[n, i0, 2], min(scr[n, i1, 2], scr[n, i2, 2]))
                         n_deferred += 1
                         continue
                     _raster_tri(zb, ib, f, xa, ya, scr[n, i0, 2], xb, yb, scr[n, i1, 2], xc, yc, scr[n, i2, 2],
@@ -259,14 +272,12 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
         # shows without any edge test. Those drawn win depth ties against higher ids only,
         # so the image is exactly that of one pass in face order, whatever the winding.
         for j in range(n_deferred):
-            f = deferred[j]
-            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-            xa, ya, za = scr[n, i0, 0], scr[n, i0, 1], scr[n, i0, 2]
-            xb, yb, zb_ = scr[n, i1, 0], scr[n, i1, 1], scr[n, i1, 2]
-            xc, yc, zc = scr[n, i2, 0], scr[n, i2, 1], scr[n, i2, 2]
-            if _occluded(zb, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width):
+            if _occluded(zb, d_box[j, 0], d_box[j, 1], d_box[j, 2], d_box[j, 3], d_near[j]):
                 continue
-            _raster_tri(zb, ib, f, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width, True)
+            f = d_face[j]
+            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            _raster_tri(zb, ib, f, scr[n, i0, 0], scr[n, i0, 1], scr[n, i0, 2], scr[n, i1, 0], scr[n, i1, 1],
+                        scr[n, i1, 2], scr[n, i2, 0], scr[n, i2, 1], scr[n, i2, 2], height, width, True)
         if n_parts == 1:
             for r in range(height):
                 k = 0
