@@ -27,7 +27,7 @@ import os
 # steal the 2 cores from the other. Passive waiting with a short spin (as ``fancy123`` sets
 # them; see its ``__init__``) must be set before torch is imported.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-os.environ.setdefault("GOMP_SPINCOUNT", "20000")
+os.environ.setdefault("GOMP_SPINCOUNT", "60000")
 
 import argparse
 import json
