@@ -10,7 +10,7 @@ and antialias), ``backward_ms`` (MSE of the RGBA render to a fixed target image,
 and colours),
 ``embree_ms`` (the same id image by trimesh's embreex ray caster, BVH built beforehand; timed
 alternately with ``raster_ms`` so the ratio is a same-load one) and
-``id_agreement``. ``mv6_320_fwd_bwd_ms``: forward + backward at 6 InstantMesh views of 320x320
+``id_agreement``. ``mv6_320_fwd_bwd_ms`` (and ``_cpu_ms``, the process's CPU time per call): forward + backward at 6 InstantMesh views of 320x320
 on a ~50k-face mesh of the kind the enhancers render: the object re-meshed closed by marching
 cubes (as the simulated backbone does, and as InstantMesh's FlexiCubes output is), vertex
 colours from its texture. ``mv6_subdivided_fwd_bwd_ms``: the same on the object midpoint-
@@ -93,13 +93,20 @@ def remesh_to(mesh: Mesh, target_faces: int, tolerance: float = 0.05) -> Mesh:
 
 
 def median_ms(fn, repeats: int) -> float:
+    return median_wall_cpu_ms(fn, repeats)[0]
+
+
+def median_wall_cpu_ms(fn, repeats: int) -> tuple[float, float]:
+    """Medians of the wall time and of the process's CPU time (all threads) per call, after
+    one warm-up call. CPU time moves much less than wall time with a VM host's load."""
     fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         fn()
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
+        wall.append((time.perf_counter() - t) * 1e3)
+        cpu.append((time.process_time() - c) * 1e3)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 SETTLE_S = 0.2  # pause before each paired call: embree's worker threads spin for a while after
@@ -202,7 +209,7 @@ def main() -> None:
     mv = conv.mv_cameras()
     mesh50 = remesh_to(base, args.faces // 2)
     mv_target = fwd_bwd_target(mesh50, mv)
-    mv_ms = median_ms(lambda: fwd_bwd(mesh50, mv, mv_target), args.repeats)
+    mv_ms, mv_cpu_ms = median_wall_cpu_ms(lambda: fwd_bwd(mesh50, mv, mv_target), args.repeats)
     sub50 = subdivide_to(base, args.faces // 2)
     sub_target = fwd_bwd_target(sub50, mv)
     sub_ms = median_ms(lambda: fwd_bwd(sub50, mv, sub_target), args.repeats)
@@ -224,7 +231,7 @@ def main() -> None:
         "backward_ms": fwd_bwd_ms - render_ms, "fwd_bwd_ms": fwd_bwd_ms,
         "embree_ms": embree_ms, "speedup_vs_embree": embree_ms / raster_ms, "id_agreement": agreement,
         "mv6_faces": int(mesh50.num_faces), "mv6_mesh": "remeshed (marching cubes, closed)",
-        "mv6_320_fwd_bwd_ms": mv_ms,
+        "mv6_320_fwd_bwd_ms": mv_ms, "mv6_320_fwd_bwd_cpu_ms": mv_cpu_ms,
         "mv6_subdivided_faces": int(sub50.num_faces), "mv6_subdivided_fwd_bwd_ms": sub_ms,
         "textured_faces": int(base.num_faces), "textured_24x512_ms": textured_ms,
         "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "threads": torch.get_num_threads(),

@@ -1,5 +1,6 @@
 """CPU time of the renderer's 6-view forward + backward (the ``mv6_320_fwd_bwd_ms`` case of
-``renderer.py``), for comparing code versions on a shared virtual machine.
+``renderer.py``, or with ``--mesh subdivided`` the ``mv6_subdivided_fwd_bwd_ms`` one), for
+comparing code versions on a shared virtual machine.
 
 Wall time on a VM moves with the host's load (CPU steal, shared caches); the process's CPU
 time (user + system, both threads) moves much less, so it is the better measure of how much
@@ -25,7 +26,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE.parent), str(HERE)]  # this checkout's fancy123 (not an installed one)
 
-from renderer import benchmark_args, cpu_ticks, fwd_bwd, fwd_bwd_target, subdivide_to  # noqa: E402
+from renderer import benchmark_args, cpu_ticks, fwd_bwd, fwd_bwd_target, remesh_to, subdivide_to  # noqa: E402
 
 from fancy123.conventions import get_convention  # noqa: E402
 from fancy123.io.mesh import load_gso_object  # noqa: E402
@@ -37,9 +38,13 @@ def cpu_seconds() -> float:
 
 
 def main() -> None:
-    args = benchmark_args(__doc__, faces=50_000, repeats=21).parse_args()
+    ap = benchmark_args(__doc__, faces=50_000, repeats=21)
+    ap.add_argument("--mesh", choices=("remeshed", "subdivided"), default="remeshed",
+                    help="the mesh of mv6_320_fwd_bwd_ms (default) or of mv6_subdivided_fwd_bwd_ms")
+    args = ap.parse_args()
 
-    mesh = subdivide_to(load_gso_object(args.object), args.faces)
+    base = load_gso_object(args.object)
+    mesh = remesh_to(base, args.faces) if args.mesh == "remeshed" else subdivide_to(base, args.faces)
     cams = get_convention("instantmesh").mv_cameras()
     target = fwd_bwd_target(mesh, cams)
     for _ in range(3):  # compile / warm caches
@@ -54,7 +59,7 @@ def main() -> None:
     steal1, total1 = cpu_ticks()
     import fancy123
     result = {
-        "faces": int(mesh.num_faces), "views": len(cams), "res": list(cams.resolution),
+        "mesh": args.mesh, "faces": int(mesh.num_faces), "views": len(cams), "res": list(cams.resolution),
         "wall_ms": {"median": statistics.median(wall), "min": min(wall)},
         "cpu_ms": {"median": statistics.median(cpu), "min": min(cpu)},
         "steal_pct": 100.0 * (steal1 - steal0) / max(1, total1 - total0),
