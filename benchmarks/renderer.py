@@ -186,6 +186,18 @@ def main() -> None:
     fnp = mesh.faces.to(torch.int32).numpy()
     h = w = args.res
 
+    conv = get_convention("instantmesh")
+    mv = conv.mv_cameras()
+    mesh50 = remesh_to(base, args.faces // 2)
+    sub50 = subdivide_to(base, args.faces // 2)
+    mv_target = fwd_bwd_target(mesh50, mv)
+    sub_target = fwd_bwd_target(sub50, mv)
+    # the 6-view calls first, back to back as in an optimisation loop, after a pause that lets
+    # the re-meshing's worker threads go idle (embree's, timed below, spin for a while too)
+    time.sleep(1.0)
+    mv_ms, mv_cpu_ms = median_wall_cpu_ms(lambda: fwd_bwd(mesh50, mv, mv_target), args.repeats)
+    sub_ms = median_ms(lambda: fwd_bwd(sub50, mv, sub_target), args.repeats)
+
     def ids_only():
         return _kernels.triangle_ids(cnp, fnp, h, w)
 
@@ -204,15 +216,6 @@ def main() -> None:
     rasterize_ms = median_ms(lambda: rasterize(clip, mesh.faces, args.res), args.repeats)
     ref = embree_triangle_ids(mesh.vertices, mesh.faces, cams)
     agreement = id_agreement(rasterize(clip, mesh.faces, args.res).tri_id.numpy(), ref)
-
-    conv = get_convention("instantmesh")
-    mv = conv.mv_cameras()
-    mesh50 = remesh_to(base, args.faces // 2)
-    mv_target = fwd_bwd_target(mesh50, mv)
-    mv_ms, mv_cpu_ms = median_wall_cpu_ms(lambda: fwd_bwd(mesh50, mv, mv_target), args.repeats)
-    sub50 = subdivide_to(base, args.faces // 2)
-    sub_target = fwd_bwd_target(sub50, mv)
-    sub_ms = median_ms(lambda: fwd_bwd(sub50, mv, sub_target), args.repeats)
 
     tex_cams = Cameras.from_orbit([20.0] * 12 + [-10.0] * 12, [30.0 * i for i in range(12)] * 2, 4.0, 512,
                                   fov_y_deg=30.0)
