@@ -24,10 +24,9 @@ from __future__ import annotations
 import os
 
 # torch's and numba's OpenMP pools are separate libgomp copies; spinning idle threads of one
-# steal the 2 cores from the other. Passive waiting with a short spin (as ``fancy123`` sets
-# them; see its ``__init__``) must be set before torch is imported.
+# steal the 2 cores from the other. Passive waiting (as ``fancy123`` sets it) must be set
+# before torch is imported.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-os.environ.setdefault("GOMP_SPINCOUNT", "60000")
 
 import argparse
 import json
