@@ -3,9 +3,9 @@ import os
 
 # torch and numba each bring an OpenMP runtime; with the default (active) wait policy their idle
 # threads spin and starve each other on small CPUs (4-10x slower renders on 2 cores). Passive
-# threads sleep at once. (A short spin, e.g. GOMP_SPINCOUNT=10000, saves up to ~10% of a
-# render in a lone process but makes two concurrent ones 40% slower or worse:
-# docs/benchmarks.md, "Thread wake-ups".) Must be set before torch is imported.
+# threads sleep at once. (A short spin, GOMP_SPINCOUNT=10000-60000, saves up to ~10% of a
+# render in a lone process but makes two concurrent ones 1.2-2.6x slower: docs/benchmarks.md,
+# "Thread wake-ups".) Must be set before torch is imported.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from .hookspecs import hookimpl, hookspec  # noqa: F401
 from ._malloc import tune_malloc
