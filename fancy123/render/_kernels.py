@@ -5,8 +5,9 @@ worker threads costs):
 
 1. ``project_vertices``: screen position and NDC depth of every (view, vertex), once: a vertex
    is shared by about six faces, so this is six times fewer divisions than per-face setup.
-2. ``raster_parts``: one task per view (or, with fewer views than threads keep busy, per
-   interleaved band of rows of a view) z-buffers the faces in face order. Setup and pixel
+2. ``raster_parts``: one task per view z-buffers its faces in face order (with fewer views
+   than threads keep busy, each view's faces are dealt in blocks to several *parts* with their
+   own buffers, which ``merge_parts`` combines: nearest fragment, equal depths to the lower id). Setup and pixel
    tests happen in registers, face after face: no triangle list is stored or binned (at
    InstantMesh densities the mean triangle covers one or two pixels, so per-triangle work,
    not pixel tests, is what costs). Faces turned away from the camera are drawn in a second
@@ -71,6 +72,12 @@ def _pixel_box(xa, ya, xb, yb, xc, yc, height, width):
 
 
 @njit(cache=True, inline="always")
+def _screen_area(xa, ya, xb, yb, xc, yc):
+    """Twice the signed screen area (y down): positive for faces clockwise in NDC."""
+    return (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
+
+
+@njit(cache=True, inline="always")
 def _raster_tri(zb, ib, fid, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width, after_higher_ids):
     """Z-test one screen triangle (pixel coordinates, NDC depths) into one view's buffers.
 
@@ -79,7 +86,14 @@ def _raster_tri(zb, ib, fid, xa, ya, za, xb, yb, zb_, xc, yc, zc, height, width,
     r0, r1, c0, c1 = _pixel_box(xa, ya, xb, yb, xc, yc, height, width)
     if r0 > r1 or c0 > c1:
         return  # covers no pixel centre
-    area = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
+    _fill_tri(zb, ib, fid, r0, r1, c0, c1, _screen_area(xa, ya, xb, yb, xc, yc),
+              xa, ya, za, xb, yb, zb_, xc, yc, zc, after_higher_ids)
+
+
+@njit(cache=True, inline="always")
+def _fill_tri(zb, ib, fid, r0, r1, c0, c1, area, xa, ya, za, xb, yb, zb_, xc, yc, zc, after_higher_ids):
+    """:func:`_raster_tri` for a triangle whose non-empty pixel box (``_pixel_box``) and
+    screen area (``_screen_area``) the caller has already computed."""
     if area == 0.0 or not math.isfinite(area):
         return
     if area < 0.0:  # make it clockwise on screen (y down); no culling
@@ -249,12 +263,13 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
                 if k_front == 3:
                     xa, ya, xb, yb, xc, yc = scr[n, i0, 0], scr[n, i0, 1], scr[n, i1, 0], scr[n, i1, 1], \
                         scr[n, i2, 0], scr[n, i2, 1]
-                    if (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa) > 0.0:
+                    r0, r1, c0, c1 = _pixel_box(xa, ya, xb, yb, xc, yc, height, width)
+                    if r0 > r1 or c0 > c1:
+                        continue  # covers no pixel centre
+                    area = _screen_area(xa, ya, xb, yb, xc, yc)
+                    if area > 0.0:
                         # clockwise in NDC: facing away under the usual counter-clockwise
                         # winding, so usually hidden; drawn after the others (see below)
-                        r0, r1, c0, c1 = _pixel_box(xa, ya, xb, yb, xc, yc, height, width)
-                        if r0 > r1 or c0 > c1:
-                            continue  # covers no pixel centre
                         d_face[n_deferred] = f
                         d_box[n_deferred, 0] = r0
                         d_box[n_deferred, 1] = r1
@@ -263,8 +278,8 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
                         d_near[n_deferred] = min(scr[n, i0, 2], min(scr[n, i1, 2], scr[n, i2, 2]))
                         n_deferred += 1
                         continue
-                    _raster_tri(zb, ib, f, xa, ya, scr[n, i0, 2], xb, yb, scr[n, i1, 2], xc, yc, scr[n, i2, 2],
-                                height, width, False)
+                    _fill_tri(zb, ib, f, r0, r1, c0, c1, area, xa, ya, scr[n, i0, 2], xb, yb, scr[n, i1, 2],
+                              xc, yc, scr[n, i2, 2], False)
                 elif k_front > 0:
                     _raster_clipped(zb, ib, f, clip, n, i0, i1, i2, poly, height, width)
         # Second pass, in face order: once the front-facing faces are in the z-buffer, most of
@@ -276,8 +291,10 @@ def raster_parts(clip, scr, front, faces, height, width, n_parts, block, band_ro
                 continue
             f = d_face[j]
             i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-            _raster_tri(zb, ib, f, scr[n, i0, 0], scr[n, i0, 1], scr[n, i0, 2], scr[n, i1, 0], scr[n, i1, 1],
-                        scr[n, i1, 2], scr[n, i2, 0], scr[n, i2, 1], scr[n, i2, 2], height, width, True)
+            xa, ya, xb, yb, xc, yc = scr[n, i0, 0], scr[n, i0, 1], scr[n, i1, 0], scr[n, i1, 1], \
+                scr[n, i2, 0], scr[n, i2, 1]
+            _fill_tri(zb, ib, f, d_box[j, 0], d_box[j, 1], d_box[j, 2], d_box[j, 3], _screen_area(xa, ya, xb, yb, xc, yc),
+                      xa, ya, scr[n, i0, 2], xb, yb, scr[n, i1, 2], xc, yc, scr[n, i2, 2], True)
         if n_parts == 1:
             for r in range(height):
                 k = 0
@@ -428,7 +445,7 @@ def task_order(n_tasks: int) -> np.ndarray:
 
 
 def parts_per_view(n_views: int, n_threads: int) -> int:
-    """Split each view's rows into this many parts so that the (view, part) tasks divide
+    """Split each view's faces into this many parts so that the (view, part) tasks divide
     evenly over the threads (one part when there are plenty of views)."""
     if n_views >= 4 * n_threads:
         return 1
