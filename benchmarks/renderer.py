@@ -30,7 +30,6 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
 import json
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -47,6 +46,7 @@ from fancy123.io.mesh import load_gso_object
 from fancy123.render import _kernels, rasterize, render_rgba, texture
 from fancy123.render.reference import embree_triangle_ids, id_agreement, pixel_rays
 from fancy123.state import Mesh
+from machine import core_probe, cpu_ticks, machine_info, steal_pct
 
 
 def subdivide_to(mesh: Mesh, target_faces: int) -> Mesh:
@@ -144,23 +144,6 @@ def fwd_bwd_target(mesh: Mesh, cams: Cameras) -> torch.Tensor:
         return render_rgba(mesh.with_(vertex_colors=mesh.vertex_colors * 0.8), cams)
 
 
-def cpu_ticks() -> tuple[int, int]:
-    """(steal, total) CPU ticks of the machine so far (Linux ``/proc/stat``; zeros elsewhere):
-    on a virtual machine, time stolen by the hypervisor slows every timing below."""
-    try:
-        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
-
-
-def cpu_model() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor()
-
-
 def benchmark_args(doc: str, faces: int, repeats: int) -> argparse.ArgumentParser:
     """The options the renderer benchmarks share: --json, --object, --faces, --repeats."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -176,7 +159,7 @@ def main() -> None:
     ap.add_argument("--res", type=int, default=512)
     args = ap.parse_args()
 
-    steal0, total0 = cpu_ticks()
+    ticks0 = cpu_ticks()
     base = load_gso_object(args.object)
     mesh = subdivide_to(base, args.faces)
     cams = Cameras.from_orbit([20.0], [30.0], 4.0, args.res, fov_y_deg=30.0)
@@ -194,6 +177,7 @@ def main() -> None:
     # the 6-view calls first, back to back as in an optimisation loop, after a pause that lets
     # the re-meshing's worker threads go idle (embree's, timed below, spin for a while too)
     time.sleep(1.0)
+    probes = [core_probe()]
     mv_ms, mv_cpu_ms = median_wall_cpu_ms(lambda: fwd_bwd(mesh50, mv, mv_target), args.repeats)
     sub_ms = median_ms(lambda: fwd_bwd(sub50, mv, sub_target), args.repeats)
 
@@ -226,7 +210,8 @@ def main() -> None:
 
     textured_ms = median_ms(textured, max(3, args.repeats // 5))
 
-    steal1, total1 = cpu_ticks()
+    probes.append(core_probe())
+    steal = steal_pct(ticks0, cpu_ticks())
     result = {
         "faces": int(mesh.num_faces), "res": args.res,
         "raster_ms": raster_ms, "rasterize_ms": rasterize_ms, "render_ms": render_ms,
@@ -236,9 +221,7 @@ def main() -> None:
         "mv6_320_fwd_bwd_ms": mv_ms, "mv6_320_fwd_bwd_cpu_ms": mv_cpu_ms,
         "mv6_subdivided_faces": int(sub50.num_faces), "mv6_subdivided_fwd_bwd_ms": sub_ms,
         "textured_faces": int(base.num_faces), "textured_24x512_ms": textured_ms,
-        "machine": {"cpu": cpu_model(), "cores": os.cpu_count(), "threads": torch.get_num_threads(),
-                    "torch": torch.__version__, "loadavg_1min": os.getloadavg()[0],
-                    "steal_pct": 100.0 * (steal1 - steal0) / max(1, total1 - total0)},
+        "machine": machine_info(steal, probes),
         "object": str(args.object.name),
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)

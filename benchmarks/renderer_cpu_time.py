@@ -26,7 +26,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE.parent), str(HERE)]  # this checkout's fancy123 (not an installed one)
 
-from renderer import benchmark_args, cpu_ticks, fwd_bwd, fwd_bwd_target, remesh_to, subdivide_to  # noqa: E402
+from machine import core_probe, cpu_ticks, steal_pct  # noqa: E402
+from renderer import benchmark_args, fwd_bwd, fwd_bwd_target, remesh_to, subdivide_to  # noqa: E402
 
 from fancy123.conventions import get_convention  # noqa: E402
 from fancy123.io.mesh import load_gso_object  # noqa: E402
@@ -49,20 +50,22 @@ def main() -> None:
     target = fwd_bwd_target(mesh, cams)
     for _ in range(3):  # compile / warm caches
         fwd_bwd(mesh, cams, target)
-    steal0, total0 = cpu_ticks()
+    probes = [core_probe()]
+    ticks0 = cpu_ticks()
     wall, cpu = [], []
     for _ in range(args.repeats):
         c0, t0 = cpu_seconds(), time.perf_counter()
         fwd_bwd(mesh, cams, target)
         wall.append((time.perf_counter() - t0) * 1e3)
         cpu.append((cpu_seconds() - c0) * 1e3)
-    steal1, total1 = cpu_ticks()
+    steal = steal_pct(ticks0, cpu_ticks())
+    probes.append(core_probe())
     import fancy123
     result = {
         "mesh": args.mesh, "faces": int(mesh.num_faces), "views": len(cams), "res": list(cams.resolution),
         "wall_ms": {"median": statistics.median(wall), "min": min(wall)},
         "cpu_ms": {"median": statistics.median(cpu), "min": min(cpu)},
-        "steal_pct": 100.0 * (steal1 - steal0) / max(1, total1 - total0),
+        "steal_pct": steal, "core_probe": probes,
         "fancy123": str(Path(fancy123.__file__).resolve().parent),
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)

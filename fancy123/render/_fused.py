@@ -876,7 +876,7 @@ class VertexColorRGBAFunction(torch.autograd.Function):
         fg = _interp_fg_fwd(col.numpy(), vidx, bary)
         if ec is not None:
             args = crossing_arrays(ec.va, ec.vb, ec.horizontal, ec.ortho, ec.along, ec.step)
-            t = crossing_fwd(t_np, *args, h, w, w_eps).astype(fg.dtype)
+            t = crossing_fwd(t_np, *args, h, w, w_eps).astype(fg.dtype, copy=False)
             pairs = (ec.near.numpy(), ec.far.numpy(), ec.near_fg.numpy(), ec.far_fg.numpy())
         else:
             args = None
@@ -906,10 +906,10 @@ class VertexColorRGBAFunction(torch.autograd.Function):
         if want_table:
             t_np = table.detach().contiguous().numpy()
             zndc = rast._fg_zndc.detach().numpy()
-            g_tab = _bary_bwd(t_np, vidx, fg_pix, h, w, bary, zndc, g_bary.astype(t_np.dtype), zndc,
+            g_tab = _bary_bwd(t_np, vidx, fg_pix, h, w, bary, zndc, g_bary.astype(t_np.dtype, copy=False), zndc,
                               False, *pixel_chunks(fg_pix, h * w, num_v), num_v)
             if args is not None:
-                crossing_bwd(g_tab, t_np, *args, g_t.astype(t_np.dtype), h, w, w_eps)
+                crossing_bwd(g_tab, t_np, *args, g_t.astype(t_np.dtype, copy=False), h, w, w_eps)
             g_table = torch.from_numpy(g_tab)
         return g_table, (torch.from_numpy(g_col) if want_col else None), None, None, None, None
 
