@@ -10,12 +10,15 @@ and antialias), ``backward_ms`` (MSE of the RGBA render to a fixed target image,
 and colours),
 ``embree_ms`` (the same id image by trimesh's embreex ray caster, BVH built beforehand; timed
 alternately with ``raster_ms`` so the ratio is a same-load one) and
-``id_agreement``. ``mv6_320_fwd_bwd_ms`` (and ``_cpu_ms``, the process's CPU time per call): forward + backward at 6 InstantMesh views of 320x320
-on a ~50k-face mesh of the kind the enhancers render: the object re-meshed closed by marching
-cubes (as the simulated backbone does, and as InstantMesh's FlexiCubes output is), vertex
-colours from its texture. ``mv6_subdivided_fwd_bwd_ms``: the same on the object midpoint-
-subdivided to ~50k faces (``subdivide_to``; its partial last round leaves T-junctions, whose
-unmatched edges all count as silhouettes, so it blends about four times as many pixel pairs). ``textured_24x512_ms``: a no-grad ``render_rgba`` of the bundled (textured,
+``id_agreement``. ``mv6_320_fwd_bwd_ms`` (and ``_cpu_ms``, the process's CPU time per call):
+forward + backward at 6 InstantMesh views of 320x320 on a ~50k-face mesh of the kind the
+enhancers render: the object re-meshed closed by marching cubes (as the simulated backbone
+does, and as InstantMesh's FlexiCubes output is), vertex colours from its texture.
+``mv6_subdivided_fwd_bwd_ms``: the same on the object midpoint-subdivided to ~50k faces
+(``subdivide_to``; its partial last round leaves T-junctions, whose unmatched edges all count
+as silhouettes, so it blends about four times as many pixel pairs). ``machine.core_probe``:
+the core-speed probe of ``machine.py`` before the 6-view timing and at the end.
+``textured_24x512_ms``: a no-grad ``render_rgba`` of the bundled (textured,
 UV-mapped) object at 24 views of 512x512 in chunks of 8, as the evaluation renders. Medians over
 repeats after a warm-up (numba compiled and cached).
 """
@@ -89,6 +92,17 @@ def remesh_to(mesh: Mesh, target_faces: int, tolerance: float = 0.05) -> Mesh:
         asked = int(asked * target_faces / len(faces) * (1 + 0.5 * tolerance))
     colors = defects.transfer_colors(mesh, verts).clamp(0, 1)
     return Mesh(torch.from_numpy(verts), torch.from_numpy(faces).long(), vertex_colors=colors.contiguous())
+
+
+def mv6_case(base: Mesh, faces: int, kind: str = "remeshed") -> tuple[Mesh, Cameras, torch.Tensor]:
+    """The 6-view forward + backward case: ``base`` re-meshed closed (``"remeshed"``, the mesh
+    of ``mv6_320_fwd_bwd_ms``) or midpoint-subdivided (``"subdivided"``) to about ``faces``
+    faces, the InstantMesh views, and the :func:`fwd_bwd_target` for them."""
+    if kind not in ("remeshed", "subdivided"):
+        raise ValueError(f"kind must be 'remeshed' or 'subdivided', got {kind!r}")
+    mesh = remesh_to(base, faces) if kind == "remeshed" else subdivide_to(base, faces)
+    cams = get_convention("instantmesh").mv_cameras()
+    return mesh, cams, fwd_bwd_target(mesh, cams)
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -168,12 +182,8 @@ def main() -> None:
     fnp = mesh.faces.to(torch.int32).numpy()
     h = w = args.res
 
-    conv = get_convention("instantmesh")
-    mv = conv.mv_cameras()
-    mesh50 = remesh_to(base, args.faces // 2)
-    sub50 = subdivide_to(base, args.faces // 2)
-    mv_target = fwd_bwd_target(mesh50, mv)
-    sub_target = fwd_bwd_target(sub50, mv)
+    mesh50, mv, mv_target = mv6_case(base, args.faces // 2, "remeshed")
+    sub50, _, sub_target = mv6_case(base, args.faces // 2, "subdivided")
     # the 6-view calls first, back to back as in an optimisation loop, after a pause that lets
     # the re-meshing's worker threads go idle (embree's, timed below, spin for a while too)
     time.sleep(1.0)

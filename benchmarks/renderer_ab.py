@@ -29,8 +29,6 @@ TARGET_MS = 60.0
 def worker(faces: int) -> None:
     """Build the mesh, warm up, then time ``k`` calls for every line ``k`` read from stdin and
     answer with one ``wall/cpu`` pair (ms) per call."""
-    import resource
-
     sys.path[:0] = [os.getcwd(), str(Path(os.getcwd()) / "benchmarks")]  # the checkout's own code
     from renderer import fwd_bwd, fwd_bwd_target, remesh_to
 
@@ -38,23 +36,20 @@ def worker(faces: int) -> None:
     from fancy123.conventions import get_convention
     from fancy123.io.mesh import load_gso_object
 
+    # built here rather than by renderer.mv6_case, which older checkouts do not have
     mesh = remesh_to(load_gso_object(paths.EXAMPLE_OBJECT), faces)
     cams = get_convention("instantmesh").mv_cameras()
     target = fwd_bwd_target(mesh, cams)
     for _ in range(3):
         fwd_bwd(mesh, cams, target)
 
-    def cpu_s() -> float:
-        r = resource.getrusage(resource.RUSAGE_SELF)
-        return r.ru_utime + r.ru_stime
-
     print("ready", flush=True)
     for line in sys.stdin:
         out = []
         for _ in range(int(line)):
-            c, t = cpu_s(), time.perf_counter()
+            c, t = time.process_time(), time.perf_counter()
             fwd_bwd(mesh, cams, target)
-            out.append(f"{(time.perf_counter() - t) * 1e3:.3f}/{(cpu_s() - c) * 1e3:.3f}")
+            out.append(f"{(time.perf_counter() - t) * 1e3:.3f}/{(time.process_time() - c) * 1e3:.3f}")
         print(" ".join(out), flush=True)
 
 

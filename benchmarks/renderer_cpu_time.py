@@ -17,7 +17,6 @@ To compare two commits, run the script from a worktree of each, alternating:
 from __future__ import annotations
 
 import json
-import resource
 import statistics
 import sys
 import time
@@ -27,15 +26,9 @@ HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE.parent), str(HERE)]  # this checkout's fancy123 (not an installed one)
 
 from machine import core_probe, cpu_ticks, steal_pct  # noqa: E402
-from renderer import benchmark_args, fwd_bwd, fwd_bwd_target, remesh_to, subdivide_to  # noqa: E402
+from renderer import benchmark_args, fwd_bwd, mv6_case  # noqa: E402
 
-from fancy123.conventions import get_convention  # noqa: E402
 from fancy123.io.mesh import load_gso_object  # noqa: E402
-
-
-def cpu_seconds() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
 
 
 def main() -> None:
@@ -44,20 +37,17 @@ def main() -> None:
                     help="the mesh of mv6_320_fwd_bwd_ms (default) or of mv6_subdivided_fwd_bwd_ms")
     args = ap.parse_args()
 
-    base = load_gso_object(args.object)
-    mesh = remesh_to(base, args.faces) if args.mesh == "remeshed" else subdivide_to(base, args.faces)
-    cams = get_convention("instantmesh").mv_cameras()
-    target = fwd_bwd_target(mesh, cams)
+    mesh, cams, target = mv6_case(load_gso_object(args.object), args.faces, args.mesh)
     for _ in range(3):  # compile / warm caches
         fwd_bwd(mesh, cams, target)
     probes = [core_probe()]
     ticks0 = cpu_ticks()
     wall, cpu = [], []
     for _ in range(args.repeats):
-        c0, t0 = cpu_seconds(), time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fwd_bwd(mesh, cams, target)
         wall.append((time.perf_counter() - t0) * 1e3)
-        cpu.append((cpu_seconds() - c0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
     steal = steal_pct(ticks0, cpu_ticks())
     probes.append(core_probe())
     import fancy123
