@@ -21,7 +21,7 @@ import trimesh
 from fancy123.conventions import get_convention
 from fancy123.io import load_gso_object
 from fancy123.io.images import merge_grid, save_image
-from fancy123.io.mesh import atomic_write
+from fancy123.io.atomic import atomic_write
 from fancy123.paths import EXAMPLE_OBJECT
 from fancy123.render import render_rgba
 

@@ -197,7 +197,7 @@ def blur_colors(colors: torch.Tensor, vertices: torch.Tensor, faces: torch.Tenso
     colors: (V, 3); vertices: (V, 3); faces: (F, 3) int64. Returns (V, 3)."""
     if sigma <= 0:
         return colors
-    from ..unproject import mesh_graph
+    from ..unprojection import mesh_graph
 
     graph = mesh_graph(faces, vertices.shape[0])
     deg = np.asarray(graph.sum(1)).reshape(-1, 1).clip(1, None)

@@ -29,7 +29,7 @@ def fancy123_after_stage(stage, index, state, record, ctx):
 def fancy123_run_end(state, ctx):
     if ctx.out_dir is None:
         return
-    from ..io.mesh import atomic_write, save_mesh
+    from ..io.atomic import atomic_write, save_mesh
     path = save_mesh(state.mesh, _not_an_input(ctx.out_dir / "mesh.glb", ctx))
     log.info("final mesh: %s", path)
     if ctx.output.get("report", True):
@@ -46,6 +46,6 @@ def fancy123_run_start(cfg, ctx):
         return
     from omegaconf import OmegaConf
 
-    from ..io.mesh import atomic_write
+    from ..io.atomic import atomic_write
     with atomic_write(ctx.out_dir / "config.resolved.yaml") as tmp:
         tmp.write_text(OmegaConf.to_yaml(cfg, resolve=True))

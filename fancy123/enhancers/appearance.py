@@ -3,7 +3,7 @@
 One G x G x 2 offset grid ``F_k`` per MV image (pixel units of the full-resolution view),
 upsampled bilinearly (align_corners=True) to a dense field ``d_k``; the warped image is
 ``I'_k(p) = I_k(p + d_k(p))`` (bilinear ``grid_sample``, border padding). Each iteration
-unprojects the warped images onto the fixed mesh (:class:`fancy123.unproject.UnprojectionPlan`),
+unprojects the warped images onto the fixed mesh (:class:`fancy123.unprojection.UnprojectionPlan`),
 re-renders the mesh at the MV cameras and minimises (Adam, keeping the best fields)::
 
     w_rgb MSE(rgb) + w_alpha MSE(alpha) + w_smooth smooth(F)          # the paper's loss
@@ -51,8 +51,9 @@ from tqdm import tqdm
 from ..cameras import Cameras
 from ..components import StageContext, log
 from ..state import InputError, Mesh, State, Views
+from ..render import barycentric_mix
 from ..sampling import FixedBilinear
-from ..unproject import UnprojectionPlan
+from ..unprojection import UnprojectionPlan
 
 DEFAULTS: dict[str, Any] = {
     # paper (SPEC sec. 4)
@@ -269,16 +270,6 @@ def _padded(view: torch.Tensor, rank: torch.Tensor, kmax: int, values: torch.Ten
     return out
 
 
-def _barycentric_mix(colors: torch.Tensor, vidx: torch.Tensor, bary: torch.Tensor) -> torch.Tensor:
-    """sum_j bary[p, j] colors[vidx[p, j]]: (V, C), (P, 3), (P, 3) -> (P, C), differentiable
-    w.r.t. ``colors`` (the renderer's fused foreground interpolation on CPU: torch's einsum
-    lowers this to 100k-batch 3x3 matrix products)."""
-    if colors.device.type == "cpu":
-        from ..render._fused import InterpFgFunction
-        return InterpFgFunction.apply(colors, vidx, bary)
-    return (colors.index_select(0, vidx.reshape(-1)).view(*vidx.shape, -1) * bary[..., None]).sum(1)
-
-
 def _sample(table: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
     """Bilinear samples of table (N, C, H, W) at grid (N, 1, K, 2) (normalised) -> (N, K, C)."""
     if grid.shape[2] == 0:
@@ -423,7 +414,7 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
             0, pair_v, wgt[:, None] * v_pair[..., :3].reshape(-1, 3))
         colors = colors / wsum.clamp_min(1e-12)[:, None]
         # re-render at the mesh's foreground pixels, where all three corners got a colour
-        rendered = _barycentric_mix(colors, vidx_rows, bary_rows).view(*vidx.shape[:2], 3)
+        rendered = barycentric_mix(colors, vidx_rows, bary_rows).view(*vidx.shape[:2], 3)
         known = ((wsum > 0).to(dt).index_select(0, vidx_flat).view(vidx.shape).amin(-1) * fg_ok)
         res2 = (rendered - v_fg[..., :3]).square().sum(-1)
         if eps > 0:

@@ -2,10 +2,10 @@
 
 This is the paper's "ghosting mesh" baseline: the MV views disagree by a few pixels, so
 their weighted mean blurs and doubles edges. It replaces the mesh's colours with
-vertex colours unprojected from ``state.views`` (:mod:`fancy123.unproject`) and stores how
+vertex colours unprojected from ``state.views`` (:mod:`fancy123.unprojection`) and stores how
 much the views disagree on the mesh in ``state.artifacts["mv_disagreement"]`` (mean
 weighted RGB standard deviation over vertices seen by two or more views, see
-:meth:`fancy123.unproject.UnprojectionPlan.disagreement`).
+:meth:`fancy123.unprojection.UnprojectionPlan.disagreement`).
 
 Config (``enhancers.unproject``), defaults in ``DEFAULTS``:
     alpha_threshold: 0.9608 (245/255), foreground test on the MV alpha.
@@ -20,8 +20,8 @@ from __future__ import annotations
 
 from ..components import StageContext, log
 from ..state import InputError, State
-from ..unproject import DEFAULTS as UNPROJECT_DEFAULTS
-from ..unproject import UnprojectionPlan
+from ..unprojection import DEFAULTS as UNPROJECT_DEFAULTS
+from ..unprojection import UnprojectionPlan
 
 DEFAULTS = {**{k: v for k, v in UNPROJECT_DEFAULTS.items() if k != "mode"}, "keep_unseen": True}
 

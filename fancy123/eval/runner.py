@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from PIL import Image
 from tqdm import tqdm
 
-from ..io.mesh import atomic_write
+from ..io.atomic import atomic_write
 from ..pipeline import run_pipeline
 from ..registry import build_registry
 from ..state import InputError

@@ -15,7 +15,7 @@ from PIL import Image
 
 from ..conventions import Convention
 from ..state import InputError
-from .mesh import atomic_write
+from .atomic import atomic_write
 
 
 def read_image(path: str | os.PathLike) -> torch.Tensor:

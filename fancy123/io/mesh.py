@@ -1,9 +1,7 @@
 """Mesh files: OBJ/GLB/GLTF/PLY in, GLB/OBJ/PLY out (through trimesh), written atomically."""
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -12,28 +10,9 @@ import trimesh
 from PIL import Image
 
 from ..state import InputError, Mesh
+from .atomic import atomic_write
 
 MESH_SUFFIXES = {".obj", ".glb", ".gltf", ".ply", ".off", ".stl"}
-
-
-@contextlib.contextmanager
-def atomic_write(path: str | os.PathLike):
-    """Yield a temporary path next to ``path``; rename it over ``path`` only if the block
-    succeeds, so a crash never leaves a half-written file that looks complete."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix + ".part", dir=path.parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def _texture_fallback(path: Path) -> Path | None:

@@ -12,11 +12,11 @@ Backends with these ops as methods: :class:`TorchRenderer` (``"torch"``, default
 """
 from .antialias import antialias
 from .nvdiffrast_backend import NvdiffrastRenderer, nvdiffrast_available
-from .ops import interpolate, texture
+from .ops import barycentric_mix, interpolate, texture
 from .raster import Raster, rasterize
 from .shading import render_alpha, render_depth, render_normals, render_rgba, shade_colors
 from .torch_backend import TorchRenderer, default_renderer
 
-__all__ = ["Raster", "rasterize", "interpolate", "texture", "antialias", "render_rgba", "render_alpha",
+__all__ = ["Raster", "rasterize", "interpolate", "barycentric_mix", "texture", "antialias", "render_rgba", "render_alpha",
            "render_depth", "render_normals", "shade_colors", "TorchRenderer", "NvdiffrastRenderer",
            "nvdiffrast_available", "default_renderer"]

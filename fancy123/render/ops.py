@@ -41,6 +41,22 @@ def interpolate_fg(attr: torch.Tensor, rast: Raster, faces: torch.Tensor) -> tor
     return torch.einsum("pkc,pk->pc", corners, bary)
 
 
+def barycentric_mix(table: torch.Tensor, vidx: torch.Tensor, bary: torch.Tensor) -> torch.Tensor:
+    """``sum_j bary[p, j] * table[vidx[p, j]]`` for points on triangles.
+
+    Args:
+        table: (M, C) float attribute rows (e.g. vertex colours).
+        vidx: (P, 3) int64 row indices of each point's triangle corners.
+        bary: (P, 3) float barycentric weights.
+    Returns:
+        (P, C), differentiable w.r.t. ``table`` and ``bary`` (a fused numba kernel on CPU:
+        torch's einsum lowers this to 100k-batch 3x3 matrix products).
+    """
+    if table.device.type == "cpu":
+        return InterpFgFunction.apply(table, vidx, bary)
+    return (table.index_select(0, vidx.reshape(-1)).view(*vidx.shape, -1) * bary[..., None]).sum(1)
+
+
 def interpolate(attr: torch.Tensor, rast: Raster, faces: torch.Tensor) -> torch.Tensor:
     """Interpolate per-vertex attributes with the raster's perspective-correct barycentrics.
 

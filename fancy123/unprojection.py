@@ -306,7 +306,7 @@ class UnprojectionPlan:
             return float(var.clamp_min(0).sqrt().mean())
 
 
-def unproject(mesh: Mesh, views: Views, renderer: Any = None, base_colors: torch.Tensor | None = None,
+def unproject_views(mesh: Mesh, views: Views, renderer: Any = None, base_colors: torch.Tensor | None = None,
               **params) -> Mesh:
     """A copy of ``mesh`` with vertex colours unprojected from ``views`` (parameters: ``DEFAULTS``).
 

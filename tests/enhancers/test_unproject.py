@@ -13,7 +13,7 @@ from fancy123.io.mesh import load_gso_object
 from fancy123.metrics.image import psnr
 from fancy123.render import render_depth, render_rgba
 from fancy123.state import InputError, Mesh, State, Views
-from fancy123.unproject import UnprojectionPlan, mesh_graph, propagate_colors, unproject
+from fancy123.unprojection import UnprojectionPlan, mesh_graph, propagate_colors, unproject_views
 
 RES = 160
 ERODE = 1  # the MV pass erodes 3 px at 320 px; scaled to this resolution
@@ -52,7 +52,7 @@ def test_round_trip_reproduces_the_renders(scene):
     fg = images[..., 3] > 0
     assert psnr(again[..., :3], images[..., :3], mask=fg) >= 25.0
     # the convenience wrapper gives the same colours
-    same = unproject(mesh, Views(images, cams), erode_px=ERODE)
+    same = unproject_views(mesh, Views(images, cams), erode_px=ERODE)
     assert torch.allclose(same.vertex_colors, colors.clamp(0, 1), atol=1e-6)
 
 
@@ -143,9 +143,9 @@ def test_mismatched_images_and_cameras(scene):
     with pytest.raises(InputError, match="cameras render"):
         plan.colors(images[:, :-1])
     with pytest.raises(InputError, match="view images but"):
-        unproject(mesh, Views(images[:5], cams))
+        unproject_views(mesh, Views(images[:5], cams))
     with pytest.raises(InputError, match="unknown unprojection parameters"):
-        unproject(mesh, Views(images, cams), erode=3)
+        unproject_views(mesh, Views(images, cams), erode=3)
 
 
 def test_overwrite_mode_keeps_unseen_colours(scene):
