@@ -1,3 +1,9 @@
+import os
+
+# As the console scripts do (fancy123.runtime), before anything imports torch: with the active
+# OpenMP wait policy, torch's and numba's idle threads spin against each other on 2 cores.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import pytest
 
 from fancy123 import paths
