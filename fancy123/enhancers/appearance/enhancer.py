@@ -48,12 +48,12 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from ..cameras import Cameras
-from ..components import StageContext, log
-from ..state import InputError, Mesh, State, Views
-from ..render import barycentric_mix
-from ..sampling import FixedBilinear
-from ..unprojection import UnprojectionPlan
+from ...cameras import Cameras
+from ...components import StageContext, log
+from ...state import InputError, Mesh, State, Views
+from ...render import barycentric_mix
+from ...sampling import FixedBilinear
+from ...unprojection import UnprojectionPlan
 
 DEFAULTS: dict[str, Any] = {
     # paper (SPEC sec. 4)
@@ -289,7 +289,7 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
     and its target, the warped image there) and a band around the silhouettes (the alpha term;
     elsewhere warped alpha and coverage are both constant). The re-render of the fixed mesh is
     the barycentric mix of vertex colours of one rasterisation made before the loop."""
-    from ..render import default_renderer
+    from ...render import default_renderer
 
     p = {**DEFAULTS, **(params or {})}
     r = renderer if renderer is not None else default_renderer()
@@ -452,8 +452,8 @@ def optimize_fields(mesh: Mesh, views: Views, params: dict[str, Any] | None = No
 
 def _save_views(images: torch.Tensor, convention: str, path) -> None:
     """The warped views as one grid image, laid out as the backbone does (else one row)."""
-    from ..conventions import get_convention
-    from ..io.images import merge_grid, save_image
+    from ...conventions import get_convention
+    from ...io.images import merge_grid, save_image
 
     n = images.shape[0]
     rows, cols = 1, n
