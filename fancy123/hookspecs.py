@@ -12,6 +12,9 @@ from typing import TYPE_CHECKING, Any
 import pluggy
 
 if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
+
+    from .conventions import Convention
     from .components import StageContext
     from .registry import Register
     from .state import StageRecord, State
@@ -49,6 +52,14 @@ def fancy123_register_metrics(register: "Register") -> None:
     """Register metrics: ``register(name, fn, description="")``; ``fn.kind`` is ``"image"``
     (``fn(pred (N,H,W,3), target (N,H,W,3)) -> float``) or ``"geometry"``
     (``fn(pred: Mesh, target: Mesh) -> float``)."""
+
+
+@hookspec
+def fancy123_register_conventions(register: "Callable[[Convention], None]") -> None:
+    """Register backbone conventions: ``register(convention)`` with a
+    :class:`fancy123.conventions.Convention` (views, cameras, grid layout, mesh frame). Its
+    ``name`` is what ``backbone.convention`` and ``State.convention`` refer to; a name already
+    taken by another plugin is an error."""
 
 
 @hookspec

@@ -24,6 +24,7 @@ BUILTIN_MODULES = (
     "fancy123.builtins.renderers",
     "fancy123.builtins.metrics",
     "fancy123.builtins.artifacts",
+    "fancy123.builtins.conventions",
 )
 
 
@@ -123,6 +124,39 @@ def reset_plugin_manager() -> None:
     global _PM
     _PM = None
     _SOURCES.clear()
+    _CONVENTIONS.clear()
+
+
+_CONVENTIONS: dict[int, tuple[pluggy.PluginManager, tuple, dict]] = {}
+
+
+def conventions(pm: pluggy.PluginManager | None = None) -> dict[str, Any]:
+    """Every plugin's conventions by name (``fancy123_register_conventions``), collected once
+    per plugin manager and set of registered plugins.
+
+    Raises:
+        PluginError: two plugins register the same name, or a plugin registers something that
+            is not a :class:`fancy123.conventions.Convention`.
+    """
+    from .conventions import Convention
+    pm = pm or get_plugin_manager()
+    plugins = tuple(sorted(str(name) for name, _ in pm.list_name_plugin()))
+    cached = _CONVENTIONS.get(id(pm))
+    if cached is not None and cached[0] is pm and cached[1] == plugins:
+        return cached[2]
+    found: dict[str, Convention] = {}
+    owner: dict[str, str] = {}
+    for impl in pm.hook.fancy123_register_conventions.get_hookimpls():
+        def register(conv, _plugin=impl.plugin_name):
+            if not isinstance(conv, Convention):
+                raise PluginError(f"plugin {_plugin!r} registered {type(conv).__name__}, not a Convention")
+            if conv.name in found:
+                raise PluginError(f"convention {conv.name!r} from plugin {_plugin!r} clashes with the one "
+                                  f"from plugin {owner[conv.name]!r}; rename one of them")
+            found[conv.name], owner[conv.name] = conv, _plugin
+        impl.function(register=register)
+    _CONVENTIONS[id(pm)] = (pm, plugins, found)
+    return found
 
 
 def build_registry(pm: pluggy.PluginManager | None = None) -> Registry:

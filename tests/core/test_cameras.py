@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from fancy123.cameras import Cameras
-from fancy123.conventions import CONVENTIONS, get_convention
+from fancy123.conventions import convention_names, get_convention
 from fancy123.state import InputError
 
 
@@ -52,7 +52,7 @@ def test_look_at_is_differentiable_wrt_eye():
     assert torch.isfinite(eye.grad).all() and eye.grad.abs().sum() > 0
 
 
-@pytest.mark.parametrize("name", sorted(CONVENTIONS))
+@pytest.mark.parametrize("name", convention_names())
 def test_conventions_build_cameras(name):
     conv = get_convention(name)
     cams = conv.mv_cameras()

@@ -1,0 +1,10 @@
+"""Built-in conventions (InstantMesh, LGM, CRM, Unique3D), registered through the same hook a
+backbone plugin uses for its own."""
+from ..hookspecs import hookimpl
+
+
+@hookimpl
+def fancy123_register_conventions(register):
+    from ..conventions import BUILTIN_CONVENTIONS
+    for convention in BUILTIN_CONVENTIONS:
+        register(convention)
