@@ -5,6 +5,9 @@ import sys
 
 
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "closure":
+        from .analysis import closure_command
+        sys.exit(closure_command(sys.argv[2:]))
     from ..cli import check_component_overrides
 
     problem = check_component_overrides(sys.argv[1:])

@@ -1,0 +1,202 @@
+"""Analyses across finished ``fancy123-eval`` runs: ``fancy123-eval closure``.
+
+The closures measure how much of the gap between a baseline and an oracle an enhancer closes
+(SPEC section 5). Three stages, each ``RUN[:STAGE]`` (a run directory and a stage of its
+``per_object.csv``):
+
+- (a) ``--oracle``: unwarped views, direct unprojection (default stage ``unproject``);
+- (b) ``--ghosting``: the backbone's misaligned views, direct unprojection (``unproject``);
+- (c) ``--ours``: the enhancer under test (``appearance``).
+
+Consistency closure = ``(D_b - D_c) / (D_b - D_a)`` on the mean ``mv_disagreement`` D; PSNR
+closure = ``(P_c - P_b) / (P_a - P_b)`` on the mean 24-view PSNR P. 1 means the enhancer
+reaches the oracle, 0 that it does no better than ghosting. Means are taken over the objects
+that all three runs scored, with the same summary code as ``summary.json``; per-object
+closures, their median and the number of objects where (c) is worse than (b) come with them,
+as do per-object win counts of (c) against the initial mesh (stage ``backbone`` of the
+``--ours`` run) and against ghosting.
+
+    fancy123-eval closure --oracle outputs/eval/oracle_warp0_res256 \\
+        --ghosting outputs/eval/warp3_res256 --ours outputs/eval/warp3_res256 [--json closure.json]
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import math
+import statistics
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+ROLES = ("oracle", "ghosting", "ours")
+DEFAULT_STAGES = {"oracle": "unproject", "ghosting": "unproject", "ours": "appearance"}
+# metric -> True where higher is better; the win counts of (c) use these
+WIN_METRICS = {"psnr": True, "ssim": True, "lpips": False}
+
+
+class AnalysisError(ValueError):
+    """A run directory or stage that the analysis cannot use (one line, for the CLI)."""
+
+
+@dataclass(frozen=True)
+class StageRef:
+    """One stage of one finished evaluation run."""
+
+    run: Path
+    stage: str
+
+    @classmethod
+    def parse(cls, text: str, default_stage: str) -> "StageRef":
+        """``RUN`` or ``RUN:STAGE``; a ``:`` belongs to the path when the whole text is a folder."""
+        head, sep, tail = text.rpartition(":")
+        if sep and tail and not Path(text).is_dir():
+            return cls(Path(head), tail)
+        return cls(Path(text), default_stage)
+
+    def __str__(self) -> str:
+        return f"{self.run}:{self.stage}"
+
+
+def read_rows(run: Path) -> list[dict]:
+    """The rows of ``run/per_object.csv``: numbers as floats, empty cells left out."""
+    path = run / "per_object.csv"
+    if not path.is_file():
+        raise AnalysisError(f"{path}: not found (expected a finished fancy123-eval run directory)")
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    out = []
+    for r in rows:
+        row = {"object": r["object"], "stage": r["stage"]}
+        for k, v in r.items():
+            if k not in row and v not in ("", None):
+                try:
+                    row[k] = float(v)
+                except ValueError as exc:
+                    raise AnalysisError(f"{path}: column {k!r} of {r['object']}/{r['stage']} is not a number: {v!r}") from exc
+        out.append(row)
+    return out
+
+
+def stage_rows(ref: StageRef, cache: dict[Path, list[dict]]) -> dict[str, dict]:
+    """``{object: row}`` of one stage, in the CSV's order."""
+    if ref.run not in cache:
+        cache[ref.run] = read_rows(ref.run)
+    rows = {r["object"]: r for r in cache[ref.run] if r["stage"] == ref.stage}
+    if not rows:
+        stages = sorted({r["stage"] for r in cache[ref.run]})
+        raise AnalysisError(f"{ref.run}/per_object.csv has no stage {ref.stage!r} (it has {', '.join(stages)})")
+    return rows
+
+
+def gap_closure(baseline: float, ours: float, oracle: float) -> float:
+    """``(ours - baseline) / (oracle - baseline)`` for a higher-is-better quantity; NaN when
+    the oracle is no different from the baseline."""
+    return (ours - baseline) / (oracle - baseline) if oracle != baseline else math.nan
+
+
+def closures(a: dict, b: dict, c: dict) -> dict[str, float]:
+    """Consistency and PSNR closures of (c) between (b) and (a); each argument holds the
+    ``mv_disagreement`` and ``psnr`` of one stage (means, or one object's values)."""
+    return {"consistency": gap_closure(-b["mv_disagreement"], -c["mv_disagreement"], -a["mv_disagreement"]),
+            "psnr": gap_closure(b["psnr"], c["psnr"], a["psnr"])}
+
+
+def _wins(ours: dict[str, dict], other: dict[str, dict], names: list[str]) -> dict[str, int]:
+    """Per metric, the number of objects where ``ours`` is at least as good as ``other``."""
+    return {m: sum((ours[n][m] >= other[n][m]) if higher else (ours[n][m] <= other[n][m]) for n in names)
+            for m, higher in WIN_METRICS.items() if all(m in ours[n] and m in other[n] for n in names)}
+
+
+def closure_analysis(oracle: StageRef, ghosting: StageRef, ours: StageRef) -> dict:
+    """The closure report of three stages (see the module docstring); JSON-ready."""
+    from .runner import summarise
+
+    cache: dict[Path, list[dict]] = {}
+    per_role = {role: stage_rows(ref, cache) for role, ref in zip(ROLES, (oracle, ghosting, ours))}
+    names = [n for n in per_role["ours"] if n in per_role["oracle"] and n in per_role["ghosting"]]
+    if not names:
+        raise AnalysisError(f"no object was scored in all of {oracle}, {ghosting} and {ours}")
+    left_out = sorted(set().union(*per_role.values()) - set(names))
+    if left_out:
+        log.warning("closure: %d object(s) missing from some run, left out: %s", len(left_out), ", ".join(left_out))
+    for role in ROLES:
+        missing = [n for n in names if not {"psnr", "mv_disagreement"} <= per_role[role][n].keys()]
+        if missing:
+            raise AnalysisError(f"{(oracle, ghosting, ours)[ROLES.index(role)]}: no psnr / mv_disagreement for "
+                                f"{', '.join(missing[:3])} (the closures need a stage that unprojects MV images)")
+
+    def means(rows: dict[str, dict]) -> dict:
+        return summarise([rows[n] for n in names], len(names))["stages"][next(iter(rows.values()))["stage"]]
+
+    stages = {role: means(per_role[role]) for role in ROLES}
+    backbone = None
+    if any(r["stage"] == "backbone" for r in cache[ours.run]):
+        backbone = stage_rows(StageRef(ours.run, "backbone"), cache)
+        if all(n in backbone for n in names):
+            stages = {"backbone": means(backbone), **stages}
+        else:
+            backbone = None
+    mean = closures(stages["oracle"], stages["ghosting"], stages["ours"])
+    per_object = {n: closures(per_role["oracle"][n], per_role["ghosting"][n], per_role["ours"][n]) for n in names}
+    out: dict = {"objects": len(names),
+                 "inputs": {role: str(ref) for role, ref in zip(ROLES, (oracle, ghosting, ours))},
+                 "consistency_closure": mean["consistency"], "psnr_closure": mean["psnr"]}
+    for key in ("consistency", "psnr"):
+        vals = [p[key] for p in per_object.values() if math.isfinite(p[key])]
+        out[f"{key}_closure_median_per_object"] = statistics.median(vals) if vals else math.nan
+        out[f"{key}_closure_negative_objects"] = sum(v < 0 for v in vals)
+    out["ours_no_worse_than"] = {"ghosting": _wins(per_role["ours"], per_role["ghosting"], names)}
+    if backbone is not None:
+        out["ours_no_worse_than"]["backbone"] = _wins(per_role["ours"], backbone, names)
+    out["stages"] = stages
+    out["left_out"] = left_out
+    out["per_object"] = per_object
+    return out
+
+
+def format_closure(result: dict) -> str:
+    """A few lines for the terminal: the closures, the win counts and the stage means."""
+    n = result["objects"]
+    lines = [f"{n} objects; " + ", ".join(f"{r} = {result['inputs'][r]}" for r in ROLES)]
+    for key in ("consistency", "psnr"):
+        lines.append(f"{key} closure {result[f'{key}_closure']:.3f} (per object: median "
+                     f"{result[f'{key}_closure_median_per_object']:.3f}, "
+                     f"{result[f'{key}_closure_negative_objects']} negative)")
+    for other, wins in result["ours_no_worse_than"].items():
+        lines.append(f"ours no worse than {other}: " + ", ".join(f"{m} {k}/{n}" for m, k in wins.items()))
+    cols = ["psnr", "ssim", "lpips", "mv_disagreement", "input_psnr", "seconds"]
+    lines.append("| stage | " + " | ".join(cols) + " |")
+    for role, s in result["stages"].items():
+        lines.append(f"| {role} | " + " | ".join("" if c not in s else f"{s[c]:.4f}" for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def closure_command(argv: list[str]) -> int:
+    """``fancy123-eval closure ...``: print the closures, optionally write them as JSON."""
+    parser = argparse.ArgumentParser(prog="fancy123-eval closure", description=__doc__.split("\n\n")[0],
+                                     epilog="RUN[:STAGE]: a fancy123-eval run directory and a stage of it")
+    for role in ROLES:
+        parser.add_argument(f"--{role}", required=True, metavar="RUN[:STAGE]",
+                            help=f"default stage: {DEFAULT_STAGES[role]}")
+    parser.add_argument("--json", type=Path, metavar="OUT", help="write the full result (with per-object closures)")
+    args = parser.parse_args(argv)
+    refs = [StageRef.parse(getattr(args, role), DEFAULT_STAGES[role]) for role in ROLES]
+    try:
+        result = closure_analysis(*refs)
+    except AnalysisError as exc:
+        print(f"fancy123-eval closure: error: {exc}", file=sys.stderr)
+        return 2
+    print(format_closure(result))
+    if args.json:
+        from ..io.atomic import atomic_write
+
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(args.json) as tmp:
+            tmp.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
