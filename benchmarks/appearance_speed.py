@@ -1,54 +1,73 @@
-"""Wall and CPU time of the ``appearance`` stage at default settings (simulated backbone
-states, ~50k faces, InstantMesh's 6 views of 320 px), one warm-up call first (numba
-compilation and torch.optim's first import are one-off costs of a process).
-On a shared, loaded 2-core machine use ``--threads 1``: two intra-op threads then spin
-against other processes and the stage runs 10-20x slower.
+"""Wall and CPU time of the ``appearance`` stage at its default settings.
 
-    python benchmarks/appearance_speed.py [--objects a,b,...] [--threads N] [--out speed.json]
+    python benchmarks/appearance_speed.py [--objects a,b,...] [--threads N] [--json benchmarks/results/appearance.json]
+
+Inputs: the simulated backbone's states (``distort=0``, otherwise its defaults: ~50k faces,
+InstantMesh's 6 views of 320 px warped by 3 px) of five GSO objects of ``shared/gso`` (or
+``--objects``; the bundled lion is one of them). One warm-up call first: numba's cache load
+and torch.optim's first import are one-off costs of a process. Per object, the stage's wall
+and CPU time (all threads); the JSON holds the medians and the rows.
 """
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as the fancy123 CLI sets it, before torch loads
+
 import argparse
+import copy
 import json
 import statistics
 import time
 from pathlib import Path
 
-import fancy123  # noqa: F401  (first: sets the OpenMP wait policy before torch loads)
 import torch
-
-from appearance_quality import DEV_OBJECTS, copy_state, load_case
+from fancy123 import paths
+from fancy123.backbones.config import SimulatedBackboneConfig
+from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
-from fancy123.enhancers.appearance import appearance_enhancer
+from fancy123.enhancers.appearance.enhancer import appearance_enhancer
+
+OBJECTS = ["My_First_Rolling_Lion", "Cole_Hardware_Mug_Classic_Blue", "Black_Elderberry_Syrup_54_oz_Gaia_Herbs",
+           "Little_Big_Planet_3_Plush_Edition", "Threshold_Porcelain_Teapot_White"]
+
+
+def object_dir(name: str) -> Path:
+    """The GSO folder of ``name``: ``shared/gso``, or the bundled copy of the lion."""
+    root = paths.gso_root()
+    if root is not None and (root / name).is_dir():
+        return root / name
+    if name == paths.EXAMPLE_OBJECT.name:
+        return paths.EXAMPLE_OBJECT
+    raise SystemExit(f"object {name!r} not found under {root} (shared/gso)")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--objects", default=",".join(DEV_OBJECTS[:5]))
-    ap.add_argument("--threads", type=int, default=0)
-    ap.add_argument("--cache", default="/tmp/fancy123_appearance_cache")
-    ap.add_argument("--out", default=None)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--objects", default=",".join(OBJECTS))
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--json", type=Path, default=paths.REPO_ROOT / "benchmarks" / "results" / "appearance.json")
     args = ap.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
     ctx = StageContext(progress=False)
     rows = []
     for i, name in enumerate(args.objects.split(",")):
-        st = load_case(name, Path(args.cache), {"distort": 0.0, "seed": 0})["state"]
+        state = simulated_backbone(SimulatedBackboneConfig(object=str(object_dir(name)), distort=0.0), ctx).state
         if i == 0:
-            appearance_enhancer(copy_state(st), {"iterations": 2}, ctx)  # warm-up
-        if args.threads:  # the renderer's numba kernels reset torch's thread count on first use
+            appearance_enhancer(copy.deepcopy(state), None, ctx)  # warm-up
+        if args.threads:  # set after the first render: numba's kernels reset torch's count on first use
             torch.set_num_threads(args.threads)
         t, c = time.perf_counter(), time.process_time()
-        appearance_enhancer(copy_state(st), None, ctx)
-        rows.append({"object": name, "faces": st.mesh.num_faces, "seconds": time.perf_counter() - t,
+        appearance_enhancer(copy.deepcopy(state), None, ctx)
+        rows.append({"object": name, "faces": state.mesh.num_faces, "seconds": time.perf_counter() - t,
                      "cpu_seconds": time.process_time() - c})
         print(rows[-1], flush=True)
-    out = {"threads": torch.get_num_threads(), "median_seconds": statistics.median(r["seconds"] for r in rows),
+    out = {"threads": torch.get_num_threads(), "torch": torch.__version__, "cores": os.cpu_count(),
+           "median_seconds": statistics.median(r["seconds"] for r in rows),
            "median_cpu_seconds": statistics.median(r["cpu_seconds"] for r in rows), "rows": rows}
     print(json.dumps({k: v for k, v in out.items() if k != "rows"}))
-    if args.out:
-        Path(args.out).write_text(json.dumps(out, indent=1))
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":

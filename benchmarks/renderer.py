@@ -1,6 +1,6 @@
 """Renderer speed and correctness benchmark (CPU).
 
-    python benchmarks/renderer.py --json results/renderer.json [--object DIR] [--repeats 15]
+    python benchmarks/renderer.py --json benchmarks/results/renderer.json [--object DIR] [--repeats 15]
 
 A GSO object (default: the bundled one) is subdivided to about 100k faces and rendered at
 512x512 from one view: ``raster_ms`` (triangle ids + depth: the numba z-buffer kernel, the
@@ -16,9 +16,9 @@ enhancers render: the object re-meshed closed by marching cubes (as the simulate
 does, and as InstantMesh's FlexiCubes output is), vertex colours from its texture.
 ``mv6_subdivided_fwd_bwd_ms``: the same on the object midpoint-subdivided to ~50k faces
 (``subdivide_to``; its partial last round leaves T-junctions, whose unmatched edges all count
-as silhouettes, so it blends about four times as many pixel pairs). ``machine.core_probe``:
-the core-speed probe of ``machine.py`` before the 6-view timing and at the end.
-``textured_24x512_ms``: a no-grad ``render_rgba`` of the bundled (textured,
+as silhouettes, so it blends about four times as many pixel pairs). ``machine``: CPU model,
+cores, threads, load and the hypervisor's CPU steal during the run (``/proc/stat``; on a
+shared VM it moves every timing). ``textured_24x512_ms``: a no-grad ``render_rgba`` of the bundled (textured,
 UV-mapped) object at 24 views of 512x512 in chunks of 8, as the evaluation renders. Medians over
 repeats after a warm-up (numba compiled and cached).
 """
@@ -33,6 +33,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
 import json
+import platform
 import statistics
 import time
 from pathlib import Path
@@ -49,7 +50,7 @@ from fancy123.io.mesh import load_gso_object
 from fancy123.render import _kernels, rasterize, render_rgba, texture
 from fancy123.render.reference import embree_triangle_ids, id_agreement, pixel_rays
 from fancy123.state import Mesh
-from machine import core_probe, cpu_ticks, machine_info, steal_pct
+from ab import cpu_ticks, steal_pct  # benchmarks/ab.py (on the path: this script's folder)
 
 
 def subdivide_to(mesh: Mesh, target_faces: int) -> Mesh:
@@ -103,6 +104,22 @@ def mv6_case(base: Mesh, faces: int, kind: str = "remeshed") -> tuple[Mesh, Came
     mesh = remesh_to(base, faces) if kind == "remeshed" else subdivide_to(base, faces)
     cams = get_convention("instantmesh").mv_cameras()
     return mesh, cams, fwd_bwd_target(mesh, cams)
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_info(steal: float) -> dict:
+    """The ``machine`` record of the JSON: CPU model, cores, torch threads, load, steal."""
+    return {"cpu": cpu_model(), "cores": os.cpu_count(), "threads": torch.get_num_threads(),
+            "torch": torch.__version__, "loadavg_1min": os.getloadavg()[0], "steal_pct": steal}
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -187,7 +204,6 @@ def main() -> None:
     # the 6-view calls first, back to back as in an optimisation loop, after a pause that lets
     # the re-meshing's worker threads go idle (embree's, timed below, spin for a while too)
     time.sleep(1.0)
-    probes = [core_probe()]
     mv_ms, mv_cpu_ms = median_wall_cpu_ms(lambda: fwd_bwd(mesh50, mv, mv_target), args.repeats)
     sub_ms = median_ms(lambda: fwd_bwd(sub50, mv, sub_target), args.repeats)
 
@@ -220,7 +236,6 @@ def main() -> None:
 
     textured_ms = median_ms(textured, max(3, args.repeats // 5))
 
-    probes.append(core_probe())
     steal = steal_pct(ticks0, cpu_ticks())
     result = {
         "faces": int(mesh.num_faces), "res": args.res,
@@ -231,7 +246,7 @@ def main() -> None:
         "mv6_320_fwd_bwd_ms": mv_ms, "mv6_320_fwd_bwd_cpu_ms": mv_cpu_ms,
         "mv6_subdivided_faces": int(sub50.num_faces), "mv6_subdivided_fwd_bwd_ms": sub_ms,
         "textured_faces": int(base.num_faces), "textured_24x512_ms": textured_ms,
-        "machine": machine_info(steal, probes),
+        "machine": machine_info(steal),
         "object": str(args.object.name),
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)

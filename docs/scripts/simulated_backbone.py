@@ -1,6 +1,6 @@
 """Time the simulated backbone at default settings and draw ``docs/img/simulated_backbone.png``.
 
-    python benchmarks/simulated_backbone.py [OBJECT_DIR] [--out docs/img/simulated_backbone.png]
+    python docs/scripts/simulated_backbone.py [OBJECT_DIR] [--out docs/img/simulated_backbone.png]
 
 Rows: input image + GT MV views | warped MV views (first cell: |warped - GT| of view 0, x4) |
 initial mesh renders (first cell: the initial mesh at the input camera). Prints JSON timings.
