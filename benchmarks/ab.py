@@ -35,8 +35,8 @@ import time
 from pathlib import Path
 
 # torch's and numba's OpenMP pools are separate libgomp copies whose spinning idle threads
-# take the cores from each other; passive waiting (as the fancy123 CLI sets it) must be set
-# before torch is imported, and the workers inherit it.
+# take the cores from each other; passive waiting (as the fancy123 CLIs set it) must be set
+# before torch is imported. Set here, every worker inherits it whatever its checkout does.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 CASES = ("renderer", "appearance")
@@ -102,9 +102,9 @@ def worker(case: str, faces: int) -> None:
     here = Path(os.getcwd())
     sys.path[:0] = [str(here), str(here / "benchmarks")]  # the checkout's own code first
     import fancy123
-    try:
-        from fancy123._malloc import tune_malloc  # the allocator setting the CLIs use
-        tune_malloc()
+    try:  # the CLIs' process settings; older checkouts applied them on import
+        from fancy123.runtime import tune_process
+        tune_process()
     except ImportError:
         pass
     fn, check = _renderer_case(faces) if case == "renderer" else _appearance_case()

@@ -10,13 +10,14 @@ and CPU time (all threads); the JSON holds the medians and the rows.
 """
 from __future__ import annotations
 
-import os
+from fancy123.runtime import tune_process
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as the fancy123 CLI sets it, before torch loads
+tune_process()  # the CLIs' OpenMP wait policy and allocator setting (fancy123/runtime.py), before torch loads
 
 import argparse
 import copy
 import json
+import os
 import statistics
 import time
 from pathlib import Path

@@ -17,11 +17,14 @@ import sys
 import time
 from pathlib import Path
 
-import kornia
-import torch
-import torch.nn.functional as F
-
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from fancy123.runtime import tune_process  # noqa: E402
+
+tune_process()  # the CLIs' OpenMP wait policy and allocator setting (fancy123/runtime.py), before torch loads
+
+import kornia  # noqa: E402
+import torch  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
 
 from fancy123 import paths  # noqa: E402
 from fancy123.io import load_gso_object  # noqa: E402

@@ -18,21 +18,19 @@ does, and as InstantMesh's FlexiCubes output is), vertex colours from its textur
 (``subdivide_to``; its partial last round leaves T-junctions, whose unmatched edges all count
 as silhouettes, so it blends about four times as many pixel pairs). ``machine``: CPU model,
 cores, threads, load and the hypervisor's CPU steal during the run (``/proc/stat``; on a
-shared VM it moves every timing). ``textured_24x512_ms``: a no-grad ``render_rgba`` of the bundled (textured,
-UV-mapped) object at 24 views of 512x512 in chunks of 8, as the evaluation renders. Medians over
-repeats after a warm-up (numba compiled and cached).
+shared VM it moves every timing). ``textured_24x512_ms``: a no-grad ``render_rgba`` of the
+bundled (textured, UV-mapped) object at 24 views of 512x512 in chunks of 8, as the evaluation
+renders. Medians over repeats after a warm-up (numba compiled and cached).
 """
 from __future__ import annotations
 
-import os
+from fancy123.runtime import tune_process
 
-# torch's and numba's OpenMP pools are separate libgomp copies; spinning idle threads of one
-# steal the 2 cores from the other. Passive waiting (as ``fancy123`` sets it) must be set
-# before torch is imported.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+tune_process()  # the CLIs' OpenMP wait policy and allocator setting (fancy123/runtime.py), before torch loads
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
