@@ -6,12 +6,14 @@ from omegaconf import OmegaConf
 
 from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
-from fancy123.enhancers.appearance import DEFAULTS, appearance_enhancer, dense_field, grid_size, warp
+from fancy123.config import ConfigError, documented
+from fancy123.enhancers.appearance import AppearanceConfig, appearance_enhancer, dense_field, grid_size, warp
+from fancy123.enhancers.appearance.samples import Samples
 from fancy123.enhancers.unproject import unproject_enhancer
 from fancy123.state import InputError, State
 
 LOW = {"view_res": 128, "remesh_faces": 12000, "input_res": 64, "distort": 0.0, "blur": 0.0}
-FAST = {"opt_res": 96}
+FAST = AppearanceConfig(opt_res=96)
 
 
 def _sim(example_object, **over):
@@ -31,7 +33,7 @@ def warped_state(example_object):
 def test_appearance_makes_views_agree(warped_state, tmp_path):
     ctx = StageContext(progress=False, out_dir=tmp_path, stage_index=1)
     ghost = unproject_enhancer(_copy(warped_state), None, ctx).artifacts["mv_disagreement"]
-    out = appearance_enhancer(_copy(warped_state), OmegaConf.create(FAST), ctx)
+    out = appearance_enhancer(_copy(warped_state), FAST, ctx)
     fixed = out.artifacts["mv_disagreement"]
     assert fixed < 0.75 * ghost, (fixed, ghost)
     colors = out.mesh.vertex_colors
@@ -44,7 +46,7 @@ def test_zero_warp_matches_direct_unprojection(example_object):
     state = _sim(example_object, mv_warp_px=0.0)
     ctx = StageContext(progress=False)
     direct = unproject_enhancer(_copy(state), None, ctx)
-    out = appearance_enhancer(_copy(state), OmegaConf.create(FAST), ctx)
+    out = appearance_enhancer(_copy(state), {"opt_res": 96}, ctx)
     diff = (out.mesh.vertex_colors - direct.mesh.vertex_colors).abs()
     # the fields drift a little even then (the re-render of vertex colours is blurrier than the
     # images; a fraction of a pixel), far below the 2 px warps this stage undoes
@@ -91,4 +93,43 @@ def test_warp_conventions():
     two[..., 1] = 2.0
     torch.testing.assert_close(warp(imgs, two, scale=2.0)[..., :-1, :], imgs[..., 1:, :])
     assert dense_field(one, (24, 32)).shape == (2, 24, 32, 2)
-    assert grid_size(DEFAULTS, 320) == 20 and grid_size(DEFAULTS, 160) == 10 and grid_size(DEFAULTS, 2048) == 20
+    cfg = AppearanceConfig()
+    assert grid_size(cfg, 320) == 20 and grid_size(cfg, 160) == 10 and grid_size(cfg, 2048) == 20
+
+
+def test_settings_are_checked(warped_state):
+    ctx = StageContext(progress=False)
+    with pytest.raises(ConfigError, match=r"enhancers.appearance.grid=1: must be an integer >= 2"):
+        appearance_enhancer(_copy(warped_state), OmegaConf.create({"grid": 1}), ctx)
+    with pytest.raises(ConfigError, match=r"enhancers.appearance.w_consensus: unknown setting"):
+        appearance_enhancer(_copy(warped_state), {"w_consensus": 0.1}, ctx)
+    assert all(doc for *_, doc in documented(AppearanceConfig))
+
+
+def test_samples_read_their_named_channels(warped_state):
+    """With zero fields each point set reads the (opt-res) source images at its own points."""
+    views = warped_state.views
+    s = Samples.build(warped_state.mesh, views, AppearanceConfig(opt_res=64))
+    n, (oh, ow) = len(views), s.size
+    assert s.grid == grid_size(AppearanceConfig(), views.images.shape[1])
+    pair, fg, band = s.lookup(torch.zeros(n, s.grid, s.grid, 2))
+    src = torch.nn.functional.interpolate(views.images.permute(0, 3, 1, 2), size=(oh, ow), mode="bilinear",
+                                          align_corners=False, antialias=True)
+
+    def at(image, pos):  # (N, C, h, w) at pixel centres (N, K, 2) -> (N, K, C)
+        x, y = pos[..., 0].long(), pos[..., 1].long()
+        return image[torch.arange(n)[:, None], :, y, x]
+
+    ok = s.foreground.ok
+    torch.testing.assert_close(fg[ok], at(s.foreground.image, s.foreground.pos)[ok], atol=1e-5, rtol=0)
+    torch.testing.assert_close(fg[..., s.foreground.RGB][ok], at(src[:, :3], s.foreground.pos)[ok], atol=1e-5, rtol=0)
+    torch.testing.assert_close(fg[..., s.foreground.ALPHA][ok], at(src[:, 3:], s.foreground.pos)[ok][:, 0],
+                               atol=1e-5, rtol=0)
+    assert views.normals is not None and fg.shape[-1] == 7
+    torch.testing.assert_close(s.foreground.mesh_normal[ok].norm(dim=-1), torch.ones(int(ok.sum())))
+    live = s.band.ok > 0
+    torch.testing.assert_close(band[..., s.band.ALPHA][live], at(src[:, 3:], s.band.pos)[live][:, 0], atol=1e-5, rtol=0)
+    # the (view, vertex) pairs read RGB and the eroded foreground (a 0/1 mask, sampled bilinearly)
+    assert pair.shape[-1] == 4 and bool((s.pairs.weight > 0).any())
+    fgv = pair[..., s.pairs.FOREGROUND][s.pairs.weight > 0]
+    assert float(fgv.min()) >= 0 and float(fgv.max()) <= 1 and bool((fgv > 0.999).any())

@@ -2,7 +2,7 @@
 import torch
 import torch.nn.functional as F
 
-from fancy123.sampling import FixedBilinear
+from fancy123.enhancers.appearance.field import FixedBilinear
 
 
 def test_fixed_bilinear_matches_grid_sample_align_corners():

@@ -1,18 +1,61 @@
-"""Bilinear lookup of small grids at fixed points, with a fused CPU path.
+"""The warp fields: offset grids, their dense upsampling, the warp, and a fixed bilinear lookup.
 
-The appearance enhancer evaluates its offset grids (N, G, G, 2) at the same ~200k points every
-iteration. With ``grid_sample`` that is a general kernel whose CPU backward (a scatter into a
-20 x 20 grid) took a third of the enhancer's time; the lookup is a fixed linear map, so
-:class:`FixedBilinear` computes the four taps and weights once and each call is a gather (numba
-on CPU, ``torch.gather`` elsewhere) with a per-view scatter-add as its backward. (The image
-lookups at the warped points stay with ``grid_sample``: a numba version was no faster.)
+One G x G x 2 offset grid ``F_k`` per MV image (pixels of the full-resolution view) is
+upsampled bilinearly (align_corners=True) to a dense field ``d_k``; the warped image is
+``I'_k(p) = I_k(p + d_k(p))`` (bilinear ``grid_sample``, border padding).
+
+The optimisation evaluates the grids at the same ~200k points every iteration. With
+``grid_sample`` that is a general kernel whose CPU backward (a scatter into a 20 x 20 grid) took
+a third of the enhancer's time; the lookup is a fixed linear map, so :class:`FixedBilinear`
+computes the four taps and weights once and each call is a gather (numba on CPU,
+``torch.gather`` elsewhere) with a per-view scatter-add as its backward. (The image lookups at
+the warped points stay with ``grid_sample``: a numba version was no faster.)
 """
 from __future__ import annotations
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from numba import njit, prange
 
+from .config import AppearanceConfig
+
+
+def grid_size(cfg: AppearanceConfig, res: int) -> int:
+    """Nodes per side for a view of side ``res``: one node per ``grid_ref_res / grid`` px,
+    at most ``grid`` (larger images are usually upsampled diffusion outputs whose misalignment
+    is no finer than at the native size) and at least 4."""
+    g = int(cfg.grid)
+    return max(2, min(g, max(4, round(g * res / float(cfg.grid_ref_res)))))
+
+
+def dense_field(fields: torch.Tensor, resolution: tuple[int, int]) -> torch.Tensor:
+    """Bilinear (align_corners=True) upsampling of offset grids (N, G, G, 2) to (N, H, W, 2)."""
+    return F.interpolate(fields.permute(0, 3, 1, 2), size=resolution, mode="bilinear",
+                         align_corners=True).permute(0, 2, 3, 1)
+
+
+def _pixel_grid(h: int, w: int, dtype, device) -> torch.Tensor:
+    """(H, W, 2) normalised grid_sample coordinates (align_corners=False) of the pixel centres."""
+    ys = (torch.arange(h, dtype=dtype, device=device) + 0.5) * (2.0 / h) - 1
+    xs = (torch.arange(w, dtype=dtype, device=device) + 0.5) * (2.0 / w) - 1
+    return torch.stack(torch.meshgrid(xs, ys, indexing="xy"), -1)
+
+
+def warp(images: torch.Tensor, fields: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+    """``I'(p) = I(p + d(p))``: images (N, C, H, W) warped by offset grids (N, G, G, 2) given in
+    pixels of a view ``scale`` times larger (offsets are divided by ``scale``). Returns (N, C, H, W);
+    differentiable w.r.t. both."""
+    n, _, h, w = images.shape
+    d = dense_field(fields, (h, w)) / scale
+    base = _pixel_grid(h, w, images.dtype, images.device)
+    grid = base[None] + d * torch.tensor([2.0 / w, 2.0 / h], dtype=images.dtype, device=images.device)
+    return F.grid_sample(images, grid, mode="bilinear", padding_mode="border", align_corners=False)
+
+
+def smoothness(fields: torch.Tensor) -> torch.Tensor:
+    """mean |F(i,j)-F(i+1,j)| + mean |F(i,j)-F(i,j+1)| of (N, G, G, 2) grids; a scalar."""
+    return (fields[:, 1:] - fields[:, :-1]).abs().mean() + (fields[:, :, 1:] - fields[:, :, :-1]).abs().mean()
 
 
 @njit(parallel=True, cache=True)
