@@ -194,7 +194,7 @@ class Cameras:
         m = self.full_matrix
         n = len(self)
         if points.ndim == 2 and points.device.type == "cpu" and m.dtype == points.dtype:
-            from .render._fused import TransformFunction
+            from .camera_transform import TransformFunction  # numba: imported on first use
             return TransformFunction.apply(m, points)
         if points.ndim == 2:
             # one GEMM for all views, x @ M[:3]^T + M[3] (no [x, 1] concatenation, no per-view

@@ -1,4 +1,5 @@
-"""Renderer backend ``"nvdiffrast"``: the same four ops on ``nvdiffrast.torch`` (CUDA).
+"""Renderer backend ``"nvdiffrast"``: the same four ops on ``nvdiffrast.torch`` (CUDA), and
+``shade_rgba`` composed from them (``shading.composite_rgba``).
 
 nvdiffrast's images have row 0 at the bottom (OpenGL); this wrapper flips them so that its
 results follow the project's convention (row 0 = top) and match :class:`TorchRenderer`.
@@ -7,6 +8,7 @@ Its rasterizer output stores barycentrics (u, v) as the weights of corners 0 and
 from __future__ import annotations
 
 import importlib.util
+from typing import Sequence
 
 import torch
 
@@ -85,6 +87,12 @@ class NvdiffrastRenderer:
         out = self.dr.antialias(torch.flip(color, dims=[1]).float().contiguous(), raw, clip.float().contiguous(),
                                 self._tri(faces, raw.device))
         return torch.flip(out, dims=[1])
+
+    def shade_rgba(self, mesh, rast: Raster, clip: torch.Tensor, background: Sequence[float],
+                   antialias: bool) -> torch.Tensor:
+        """See :func:`fancy123.render.render_rgba` (the composition of the four ops)."""
+        from .shading import composite_rgba
+        return composite_rgba(self, mesh, rast, clip, background, antialias)
 
     def __repr__(self) -> str:
         return "NvdiffrastRenderer()"

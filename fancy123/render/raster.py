@@ -1,21 +1,23 @@
-"""``rasterize``: triangle ids by a numba z-buffer on the CPU, barycentrics in torch.
+"""``rasterize`` and its result, :class:`Raster`, with the input checks and per-faces caches
+every renderer shares.
 
-The id search (``_kernels.py``) is not differentiable; the perspective-correct barycentrics
-and NDC depth are recomputed in torch from the clip coordinates of the hit triangle, so
-gradients flow to vertex positions. On CUDA inputs the id search runs on the CPU (the clip
-coordinates are copied over, the ids copied back); everything differentiable stays on the
-input's device.
+The ``torch`` renderer finds triangle ids with a numba z-buffer (``cpu/raster.py``, on the CPU
+for every device) and recomputes the perspective-correct barycentrics and NDC depth from the
+clip coordinates of the hit triangle, so gradients flow to vertex positions
+(``cpu/barycentrics.py`` for CPU tensors, ``reference/raster.py`` otherwise).
 """
 from __future__ import annotations
 
 import numpy as np
 import torch
 
-from . import _kernels
-from ._fused import BaryFunction
 
-BAND_ROWS = 8  # rows per task of the merge and compaction passes: enough tasks to keep both cores busy
-FUSED = True   # CPU tensors use the fused numba kernels (False: the plain torch path CUDA uses)
+def image_size(resolution: int | tuple[int, int]) -> tuple[int, int]:
+    """(H, W) from an int (square) or a pair; raises ValueError unless both are positive."""
+    h, w = (resolution, resolution) if isinstance(resolution, int) else (int(resolution[0]), int(resolution[1]))
+    if h <= 0 or w <= 0:
+        raise ValueError(f"resolution must be positive, got {(h, w)}")
+    return h, w
 
 
 def check_clip_faces(clip: torch.Tensor, faces: torch.Tensor) -> None:
@@ -60,89 +62,61 @@ def faces_int32(faces: torch.Tensor) -> np.ndarray:
     return _for_last_faces(_INT32_CACHE, faces, lambda f: f.to("cpu", torch.int32).contiguous().numpy())
 
 
-def pixel_ndc(flat_pix: torch.Tensor, height: int, width: int, dtype) -> tuple[torch.Tensor, torch.Tensor]:
-    """NDC (x, y) of pixel centres for flat pixel indices into (N, H, W); each (P,)."""
-    col = (flat_pix % width).to(dtype)
-    row = ((flat_pix // width) % height).to(dtype)
-    return (2 * col + 1) / width - 1, 1 - (2 * row + 1) / height
-
-
-def perspective_barycentrics(tri_clip: torch.Tensor, px: torch.Tensor, py: torch.Tensor
-                             ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Perspective-correct barycentrics of NDC points on triangles given in clip space.
-
-    The point ``sum b_i c_i`` projects to (px, py) when ``sum b_i (x_i - px w_i) = 0`` and
-    ``sum b_i (y_i - py w_i) = 0``, so b is the normalised cross product of those two
-    rows. This never divides by a vertex's w, so it is valid for triangles crossing the
-    near plane too.
-
-    Args:
-        tri_clip: (P, 3, 4) clip coordinates of each pixel's triangle.
-        px, py: (P,) pixel-centre NDC coordinates.
-    Returns:
-        bary (P, 3) (1/3 each where the triangle is degenerate, never NaN) and
-        zndc (P,) = z / w at the pixel.
-    """
-    a = tri_clip[..., 0] - px[:, None] * tri_clip[..., 3]
-    d = tri_clip[..., 1] - py[:, None] * tri_clip[..., 3]
-    u = torch.stack([a[:, 1] * d[:, 2] - a[:, 2] * d[:, 1],
-                     a[:, 2] * d[:, 0] - a[:, 0] * d[:, 2],
-                     a[:, 0] * d[:, 1] - a[:, 1] * d[:, 0]], -1)
-    s = u.sum(-1, keepdim=True)
-    ok = s.abs() > torch.finfo(s.dtype).tiny * 1e6
-    # double where: the unused branch must not produce inf/NaN gradients
-    bary = torch.where(ok, u / torch.where(ok, s, torch.ones_like(s)), torch.full_like(u, 1.0 / 3.0))
-    z = (bary * tri_clip[..., 2]).sum(-1)
-    w = (bary * tri_clip[..., 3]).sum(-1)
-    w_ok = w.abs() > 1e-12
-    zndc = torch.where(w_ok, z / torch.where(w_ok, w, torch.ones_like(w)), torch.ones_like(z))
-    return bary, zndc
-
-
 class Raster:
-    """The result of :func:`rasterize` for N views of one mesh.
+    """The result of rasterising N views of one mesh (``rasterize`` / ``Renderer.rasterize``).
 
-    Public attributes (dense, (N, H, W) images, row 0 = top):
+    Dense (N, H, W) images, row 0 = top:
         tri_id: (N, H, W) int64 face index, -1 on background.
         bary: (N, H, W, 3) perspective-correct barycentrics (zeros on background),
             differentiable w.r.t. the clip coordinates.
         zndc: (N, H, W) NDC depth z / w, differentiable; **1.0 (the far plane) on background**.
+        depth: (N, H, W) the z-buffer's NDC depth, not differentiable; **+inf on background**.
         mask: (N, H, W) bool foreground.
-        resolution: (H, W).
 
-    Internally it keeps the sparse foreground form (flat pixel indices, faces, barycentrics)
-    that ``interpolate``/``antialias`` use, and caches gathers and the antialias edge search,
-    so re-rendering the same geometry with new colours costs only colour gathers and blends.
+    The foreground pixel list (P pixels, sorted by flat index), the sparse form the ops
+    work on; index a dense image ``img.view(N * H * W, C)[fg_pix]`` to get its rows:
+        fg_pix: (P,) int64 flat index into N*H*W.
+        fg_view: (P,) int64 view of each pixel.
+        fg_face: (P,) int64 face id of each pixel.
+        fg_bary: (P, 3) barycentrics, differentiable.
+        fg_zndc: (P,) NDC depth, differentiable.
+
+    And: ``resolution`` (H, W), ``num_views`` N, ``num_vertices`` V, ``faces`` (F, 3) int64 and
+    ``clip`` (N, V, 4) (detached) the geometry the ids were found for. Gathers and the antialias
+    edge search (``aa_cache``) are cached here, so re-rendering the same geometry with new
+    colours costs only colour gathers and blends.
     """
 
     def __init__(self, tri_id: torch.Tensor, depth: torch.Tensor, fg_pix: torch.Tensor, fg_face: torch.Tensor,
-                 fg_bary: torch.Tensor, fg_zndc: torch.Tensor, faces: torch.Tensor, clip: torch.Tensor):
+                 fg_bary: torch.Tensor, fg_zndc: torch.Tensor, faces: torch.Tensor, clip: torch.Tensor,
+                 corner_index: torch.Tensor | None = None):
         """``tri_id``: (N, H, W) integer ids, int64, or int32 as the CPU id search writes them
-        (half the memory traffic for the kernels that read them; ``tri_id`` converts on access)."""
+        (half the memory traffic for the kernels that read them; ``tri_id`` converts on access).
+        ``corner_index``: (P, 3) ``faces[fg_face]`` when the caller has it already."""
         self._tri_id = tri_id
         self._tri_id64: torch.Tensor | None = tri_id if tri_id.dtype == torch.int64 else None
         self.resolution = (int(tri_id.shape[1]), int(tri_id.shape[2]))
         self.num_views = int(tri_id.shape[0])
         self.num_vertices = int(clip.shape[1])
-        self._depth = depth          # (N, H, W) non-differentiable z-buffer, +inf background
-        self._fg_pix = fg_pix        # (P,) flat index into N*H*W
-        self._fg_face = fg_face      # (P,) int64 face index
-        self._fg_bary = fg_bary      # (P, 3) differentiable
-        self._fg_zndc = fg_zndc      # (P,) differentiable
-        self._faces = faces
-        self._clip = clip.detach()   # geometry the ids were found for (antialias edge search)
-        self._vidx_cache: tuple | None = None
+        self.depth = depth
+        self.fg_pix = fg_pix
+        self.fg_face = fg_face
+        self.fg_bary = fg_bary
+        self.fg_zndc = fg_zndc
+        self.faces = faces
+        self.clip = clip.detach()
+        self._vidx_cache: tuple | None = None if corner_index is None else (faces, faces._version, corner_index)
         self._bary_dense: torch.Tensor | None = None
         self._zndc_dense: torch.Tensor | None = None
-        self.aa_cache = None         # filled by antialias
-        self._fg_view_t: torch.Tensor | None = None
+        self._fg_view: torch.Tensor | None = None
+        self.aa_cache = None  # the antialias edge search, filled by antialias
 
     @property
-    def _fg_view(self) -> torch.Tensor:
+    def fg_view(self) -> torch.Tensor:
         """(P,) int64 view index of each foreground pixel."""
-        if self._fg_view_t is None:
-            self._fg_view_t = self._fg_pix // (self.resolution[0] * self.resolution[1])
-        return self._fg_view_t
+        if self._fg_view is None:
+            self._fg_view = self.fg_pix // (self.resolution[0] * self.resolution[1])
+        return self._fg_view
 
     @property
     def tri_id(self) -> torch.Tensor:
@@ -162,20 +136,20 @@ class Raster:
     @property
     def bary(self) -> torch.Tensor:
         if self._bary_dense is None:
-            self._bary_dense = self.scatter(self._fg_bary)
+            self._bary_dense = self.scatter(self.fg_bary)
         return self._bary_dense
 
     @property
     def zndc(self) -> torch.Tensor:
         if self._zndc_dense is None:
-            self._zndc_dense = self.scatter(self._fg_zndc[:, None], fill=1.0)[..., 0]
+            self._zndc_dense = self.scatter(self.fg_zndc[:, None], fill=1.0)[..., 0]
         return self._zndc_dense
 
     def scatter(self, values: torch.Tensor, fill: float = 0.0) -> torch.Tensor:
         """Foreground values (P, C) -> dense (N, H, W, C) with ``fill`` on background (differentiable)."""
         n, (h, w) = self.num_views, self.resolution
         out = torch.full((n * h * w, values.shape[-1]), fill, dtype=values.dtype, device=values.device)
-        return out.index_put((self._fg_pix,), values).view(n, h, w, values.shape[-1])
+        return out.index_put((self.fg_pix,), values).view(n, h, w, values.shape[-1])
 
     def corner_index(self, faces: torch.Tensor) -> torch.Tensor:
         """(P, 3) vertex indices of each foreground pixel's triangle under ``faces`` (which
@@ -183,16 +157,16 @@ class Raster:
         c = self._vidx_cache
         if c is not None and c[0] is faces and c[1] == faces._version:
             return c[2]
-        if faces.ndim != 2 or faces.shape[0] != self._faces.shape[0]:
-            raise ValueError(f"faces {tuple(faces.shape)} does not match the {self._faces.shape[0]} "
+        if faces.ndim != 2 or faces.shape[0] != self.faces.shape[0]:
+            raise ValueError(f"faces {tuple(faces.shape)} does not match the {self.faces.shape[0]} "
                              f"triangles the raster was made with")
-        idx = faces.to(device=self._fg_face.device, dtype=torch.int64)[self._fg_face]
+        idx = faces.to(device=self.fg_face.device, dtype=torch.int64)[self.fg_face]
         self._vidx_cache = (faces, faces._version, idx)
         return idx
 
 
 def rasterize(clip: torch.Tensor, faces: torch.Tensor, resolution: int | tuple[int, int]) -> Raster:
-    """Rasterise N views of a triangle mesh.
+    """Rasterise N views of a triangle mesh (the default renderer's ``rasterize``).
 
     Args:
         clip: (N, V, 4) float OpenGL clip coordinates (``Cameras.to_clip``); differentiable.
@@ -204,43 +178,5 @@ def rasterize(clip: torch.Tensor, faces: torch.Tensor, resolution: int | tuple[i
         (z/w > 1) are dropped. No back-face culling; the top-left fill rule keeps shared
         edges watertight.
     """
-    h, w = (resolution, resolution) if isinstance(resolution, int) else (int(resolution[0]), int(resolution[1]))
-    if h <= 0 or w <= 0:
-        raise ValueError(f"resolution must be positive, got {(h, w)}")
-    check_clip_faces(clip, faces)
-    n, v = clip.shape[:2]
-    device = clip.device
-    faces = faces.to(device=device, dtype=torch.int64)
-    cnp = clip.detach().to("cpu", torch.float32).contiguous().numpy()
-    fnp = faces_int32(faces)
-    n_faces = fnp.shape[0]
-    fused = device.type == "cpu" and FUSED
-    table = clip.reshape(n * v, 4)
-    if n_faces == 0 or n == 0:
-        ids = np.full((n, h, w), -1, np.int32)
-        depth = np.full((n, h, w), np.inf, np.float32)
-        fg_pix_np = np.zeros(0, np.int64)
-        fg_face_np = np.zeros(0, np.int64)
-        vidx_np = np.zeros((0, 3), np.int64)
-        pre = (torch.zeros(0, 3, dtype=clip.dtype), torch.zeros(0, dtype=clip.dtype))
-    else:
-        ids, depth, fg_count, order = _kernels.triangle_ids_full(cnp, fnp, h, w, BAND_ROWS)
-        # foreground compaction, and on CPU the barycentrics' forward values, in one pass
-        tnp = table.detach().contiguous().numpy() if fused else cnp.reshape(n * v, 4)
-        fg_pix_np, fg_face_np, vidx_np, b_np, z_np = _kernels.compact_bary(
-            ids, fg_count, fnp, v, tnp, BAND_ROWS, order, fused)
-        pre = (torch.from_numpy(b_np), torch.from_numpy(z_np)) if fused else None
-    tri_id = torch.from_numpy(ids).to(device)
-    depth_t = torch.from_numpy(depth).to(device)
-    fg_pix = torch.from_numpy(fg_pix_np).to(device)
-    fg_face = torch.from_numpy(fg_face_np).to(device)
-    vidx = torch.from_numpy(vidx_np).to(device)                     # (P, 3) faces[fg_face]
-    if fused:
-        bary, zndc = BaryFunction.apply(table, vidx, fg_pix, h, w, pre, v)
-    else:
-        corner = vidx + (fg_pix // (h * w))[:, None] * v               # rows of clip.view(N*V, 4)
-        px, py = pixel_ndc(fg_pix, h, w, clip.dtype)
-        bary, zndc = perspective_barycentrics(table[corner.reshape(-1)].view(-1, 3, 4), px, py)
-    r = Raster(tri_id, depth_t, fg_pix, fg_face, bary, zndc, faces, clip)
-    r._vidx_cache = (faces, faces._version, vidx)  # corner_index(faces)
-    return r
+    from .torch_backend import default_renderer
+    return default_renderer().rasterize(clip, faces, resolution)

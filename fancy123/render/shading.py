@@ -1,5 +1,7 @@
-"""Convenience renders of a :class:`~fancy123.state.Mesh` for a batch of cameras
-(perspective or orthographic), built on the four renderer ops."""
+"""Renders of a :class:`~fancy123.state.Mesh` for a batch of cameras (perspective or
+orthographic), built on a renderer's ops (``renderer=None``: the default ``torch`` one):
+``render_rgba`` (through ``Renderer.shade_rgba``), ``render_alpha``, ``render_depth``,
+``render_normals``, and ``composite_rgba``, ``shade_rgba`` composed from the four ops."""
 from __future__ import annotations
 
 from typing import Sequence
@@ -43,9 +45,15 @@ def render_rgba(mesh: Mesh, cameras: Cameras, background: Sequence[float] = (1.0
     (antialiased at silhouettes when ``antialias``). Differentiable w.r.t. vertex positions,
     vertex colours and texture."""
     r, clip, rast = _raster(mesh, cameras, renderer)
+    return r.shade_rgba(mesh, rast, clip, background, antialias)
+
+
+def composite_rgba(r, mesh: Mesh, rast, clip: torch.Tensor, background: Sequence[float],
+                   antialias: bool) -> torch.Tensor:
+    """``Renderer.shade_rgba`` composed from renderer ``r``'s four ops: (N, H, W, 4) colour of
+    ``mesh`` over ``background`` with alpha = coverage, then (when ``antialias``) the
+    silhouette blend. ``rast`` is ``r.rasterize(clip, mesh.faces, ...)``."""
     dtype = clip.dtype
-    if _fused(r, clip):
-        return _render_rgba_fused(mesh, clip, rast, background, antialias)
     bg = torch.as_tensor(background, dtype=dtype, device=clip.device)
     bg4 = torch.cat([bg, bg.new_zeros(1)])
     empty = (~rast.mask)[..., None].to(dtype)
@@ -59,56 +67,6 @@ def render_rgba(mesh: Mesh, cameras: Cameras, background: Sequence[float] = (1.0
         mask = 1 - empty
         img = torch.cat([rgb * mask, mask], -1) + empty * bg4
     return r.antialias(img, rast, clip, mesh.faces) if antialias else img
-
-
-def _fused(r, clip: torch.Tensor) -> bool:
-    """Whether the default renderer's fused CPU kernels can render this (same results as the
-    four-op composition; tests check it)."""
-    from . import raster as _raster
-    from .torch_backend import TorchRenderer
-    return type(r) is TorchRenderer and clip.device.type == "cpu" and _raster.FUSED
-
-
-def _shade_fg(mesh: Mesh, rast, dtype) -> torch.Tensor:
-    """Surface colour at the foreground pixels only (P, 3), as :func:`shade_colors`."""
-    from .ops import interpolate_fg, texture
-    if mesh.vertex_colors is not None:
-        return interpolate_fg(mesh.vertex_colors.to(dtype), rast, mesh.faces)
-    if mesh.uv is not None and mesh.texture is not None:
-        uv = interpolate_fg(mesh.uv, rast, mesh.faces)
-        if torch.is_grad_enabled() and (uv.requires_grad or mesh.texture.requires_grad):
-            return texture(mesh.texture, uv).to(dtype)
-        from ._fused import texture_bilinear
-        tex = mesh.texture.detach().contiguous()
-        return torch.from_numpy(texture_bilinear(tex.numpy(), uv.detach().to(tex.dtype).contiguous().numpy(),
-                                                 True)).to(dtype)
-    return torch.full((rast._fg_pix.shape[0], 3), UNTEXTURED_GREY, dtype=dtype)
-
-
-def _render_rgba_fused(mesh: Mesh, clip: torch.Tensor, rast, background, antialias: bool) -> torch.Tensor:
-    """render_rgba on CPU tensors: shading on the foreground pixels only, then compositing
-    and the antialias blend in one numba pass over the image (and one back)."""
-    from ._fused import CompositeAAFunction, VertexColorRGBAFunction
-    from .antialias import _W_EPS, crossing_fraction, edge_crossings
-    dtype = clip.dtype
-    n, (h, w) = rast.num_views, rast.resolution
-    bg = torch.as_tensor(background, dtype=dtype)
-    if mesh.vertex_colors is not None:
-        # one autograd node for the whole render (the common case of the enhancers' losses)
-        ec = edge_crossings(rast, mesh.faces) if antialias else None
-        table = clip.reshape(n * rast.num_vertices, 4)
-        out = VertexColorRGBAFunction.apply(table, mesh.vertex_colors.to(dtype), rast, ec, bg, _W_EPS)
-        return out.view(n, h, w, 4)
-    fg = _shade_fg(mesh, rast, dtype)
-    if antialias:
-        ec = edge_crossings(rast, mesh.faces)
-        t = crossing_fraction(ec, clip, (h, w)).to(dtype)
-        near, far, near_fg, far_fg = ec.near, ec.far, ec.near_fg, ec.far_fg  # the CPU search fills the rows
-    else:
-        t = torch.zeros(0, dtype=dtype)
-        near = far = near_fg = far_fg = torch.zeros(0, dtype=torch.int64)
-    out = CompositeAAFunction.apply(fg, t, rast._fg_pix, n * h * w, w, bg, near, far, near_fg, far_fg)
-    return out.view(n, h, w, 4)
 
 
 def render_alpha(mesh: Mesh, cameras: Cameras, antialias: bool = True, renderer=None) -> torch.Tensor:

@@ -6,7 +6,8 @@ import numpy as np
 import torch
 
 from fancy123.cameras import Cameras
-from fancy123.render import antialias, interpolate, rasterize, render_alpha, render_rgba
+from fancy123.render import (TorchRenderer, antialias, composite_rgba, interpolate, rasterize, render_alpha,
+                             render_rgba)
 from fancy123.render.antialias import face_neighbours
 from fancy123.state import Mesh
 
@@ -89,7 +90,6 @@ def test_interior_edges_are_not_blended():
     faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
     clip = ortho_clip(xy)
     rast = rasterize(clip, faces, 16)
-    col = interpolate(torch.tensor([[1.0, 0], [1, 0], [0, 1], [0, 1]], dtype=torch.float64), rast, faces)
     col = torch.where(rast.tri_id[..., None] == 0, 1.0, 0.0).to(torch.float64).expand(-1, -1, -1, 2)
     out = antialias(col, rast, clip, faces)
     assert torch.equal(out, col)  # the quad's outline lies on pixel boundaries: nothing to blend either
@@ -124,64 +124,76 @@ def test_perspective_mesh_gradients_and_cached_rerender(example_object):
     assert (alpha > 0).sum() > (alpha == 1).sum()  # some partially covered pixels
 
 
-def test_fused_cpu_kernels_match_the_torch_path(example_object, monkeypatch):
-    """The numba kernels (CPU) and the plain torch path (used on CUDA) give the same images
-    and gradients."""
+def test_cpu_kernels_match_the_torch_reference(example_object):
+    """The renderer with the numba kernels and the one with the plain torch reference (what CUDA
+    runs) give the same ids, images and gradients through the four ops."""
     from fancy123.io.mesh import load_gso_object
-    from fancy123.render import raster as raster_mod
     mesh = load_gso_object(example_object)
     cams = Cameras.from_orbit([20.0, -10.0], [30.0, 150.0], 4.0, 48, fov_y_deg=30.0)
     cols = torch.rand(mesh.num_vertices, 3, dtype=torch.float64)
     verts = mesh.vertices.double()
     target = torch.rand(2, 48, 48, 4, dtype=torch.float64)
     results = []
-    for fused in (True, False):
-        monkeypatch.setattr(raster_mod, "FUSED", fused)
+    for r in (TorchRenderer(), TorchRenderer(cpu_kernels=False)):
         v = verts.clone().requires_grad_()
         c = cols.clone().requires_grad_()
         cam64 = Cameras(cams.world_to_cam.double(), cams.projection.double(), cams.resolution, cams.kind)
         clip = cam64.to_clip(v)
-        rast = rasterize(clip, mesh.faces, 48)
-        rgb = interpolate(c, rast, mesh.faces)
+        rast = r.rasterize(clip, mesh.faces, 48)
+        rgb = r.interpolate(c, rast, mesh.faces)
         m = rast.mask[..., None].double()
-        img = antialias(torch.cat([rgb * m + (1 - m), m], -1), rast, clip, mesh.faces)
+        img = r.antialias(torch.cat([rgb * m + (1 - m), m], -1), rast, clip, mesh.faces)
         loss = ((img - target) ** 2).sum() + (rast.zndc * target[..., 0]).sum()
         loss.backward()
-        results.append((img.detach(), v.grad, c.grad))
+        results.append((rast.tri_id, img.detach(), v.grad, c.grad))
+    assert results[0][1][..., 3].sum() > 100 and results[0][2].abs().max() > 0
+    assert torch.equal(results[0][0], results[1][0])
     for a, b in zip(*results):
-        assert torch.allclose(a, b, rtol=1e-7, atol=1e-9)
+        assert torch.allclose(a.double(), b.double(), rtol=1e-7, atol=1e-9)
 
 
-def test_fused_render_rgba_matches_the_four_op_composition(example_object, monkeypatch):
-    """render_rgba's fused CPU path (foreground-only shading, numba composite + blend; for vertex
-    colours one autograd node for the whole render) gives the same images and gradients as
-    rasterize/interpolate/texture/antialias composed, with and without antialiasing."""
+def test_one_pass_render_rgba_matches_the_four_op_composition(example_object):
+    """render_rgba's one-pass CPU path (foreground-only shading, numba composite + blend; for
+    vertex colours one autograd node for the whole render) gives the same images and gradients
+    as rasterize/interpolate/texture/antialias composed, with the CPU kernels and with the
+    torch reference, with and without antialiasing."""
     from fancy123.io.mesh import load_gso_object
-    from fancy123.render import shading
     mesh = load_gso_object(example_object)
     cams = Cameras.from_orbit([20.0, -10.0], [30.0, 150.0], 4.0, 40, fov_y_deg=30.0)
     cam64 = Cameras(cams.world_to_cam.double(), cams.projection.double(), cams.resolution, cams.kind)
     torch.manual_seed(0)
     target = torch.rand(2, 40, 40, 4, dtype=torch.float64)
     kinds = {"colours": dict(vertex_colors=torch.rand(mesh.num_vertices, 3, dtype=torch.float64), uv=None, texture=None),
-             "texture": dict(vertex_colors=None), "grey": dict(vertex_colors=None, uv=None, texture=None)}
+             # float64 UVs: the reference interpolates in the attribute's dtype, the kernel in the promoted one
+             "texture": dict(vertex_colors=None, uv=mesh.uv.double()), "grey": dict(vertex_colors=None, uv=None, texture=None)}
     cases = [(name, kw, True) for name, kw in kinds.items()] + [("colours", kinds["colours"], False)]
+    kernels, reference = TorchRenderer(), TorchRenderer(cpu_kernels=False)
+
+    def one_pass(m, bg, aa):
+        return render_rgba(m, cam64, background=bg, antialias=aa, renderer=kernels)
+
+    def composed(r):
+        def render(m, bg, aa):
+            clip = cam64.to_clip(m.vertices)
+            return composite_rgba(r, m, r.rasterize(clip, m.faces, cam64.resolution), clip, bg, aa)
+        return render
+
     for name, kw, aa in cases:
         results = []
-        for fused in (True, False):
-            monkeypatch.setattr(shading, "_fused", lambda r, clip, f=fused: f)
+        for render in (one_pass, composed(kernels), composed(reference)):
             v = mesh.vertices.double().clone().requires_grad_()
             m = mesh.with_(vertices=v, **kw)
             m = m.with_(**{k: getattr(m, k).double().clone().requires_grad_()
                            for k in ("vertex_colors", "texture") if getattr(m, k) is not None})
             leaves = [v] + [x for x in (m.vertex_colors, m.texture) if x is not None]
-            img = render_rgba(m, cam64, background=(0.2, 0.5, 1.0), antialias=aa)
+            img = render(m, (0.2, 0.5, 1.0), aa)
             ((img - target) ** 2).sum().backward()
             results.append([img.detach()] + [x.grad for x in leaves])
         assert len(results[0]) == (2 if name == "grey" else 3)
         assert results[0][1].abs().max() > 0
-        for a, b in zip(*results):
-            assert torch.allclose(a, b, rtol=1e-7, atol=1e-9), name
+        for other in results[1:]:
+            for a, b in zip(results[0], other):
+                assert torch.allclose(a, b, rtol=1e-7, atol=1e-9), name
 
 
 def test_bary_backward_chunk_splits_agree(example_object):
@@ -189,27 +201,27 @@ def test_bary_backward_chunk_splits_agree(example_object):
     split into chunks: at view boundaries, inside views (the chunk starting inside a view writes
     it privately), or not at all."""
     from fancy123.io.mesh import load_gso_object
-    from fancy123.render import _fused
+    from fancy123.render.cpu import barycentrics
     mesh = load_gso_object(example_object)
     cams = Cameras.from_orbit([20.0, -10.0, 5.0], [30.0, 150.0, 250.0], 4.0, 40, fov_y_deg=30.0)
     cams = Cameras(cams.world_to_cam.double(), cams.projection.double(), cams.resolution, cams.kind)
     clip = cams.to_clip(mesh.vertices.double())
     rast = rasterize(clip, mesh.faces, 40)
     table = clip.reshape(-1, 4).contiguous().numpy()
-    fg = rast._fg_pix.numpy()
+    fg = rast.fg_pix.numpy()
     num_v = clip.shape[1]
-    bary, zndc = rast._fg_bary.detach().numpy(), rast._fg_zndc.detach().numpy()
+    bary, zndc = rast.fg_bary.detach().numpy(), rast.fg_zndc.detach().numpy()
     rng = np.random.default_rng(0)
     g_bary, g_z = rng.random(bary.shape), rng.random(zndc.shape)
-    args = (table, rast.corner_index(rast._faces).numpy(), fg, 40, 40, bary, zndc, g_bary, g_z, True)
+    args = (table, rast.corner_index(rast.faces).numpy(), fg, 40, 40, bary, zndc, g_bary, g_z, True)
     results = []
     for k in (1, 2, 3, 7):
-        bounds, priv_view, priv_end = _fused.pixel_chunks(fg, 1600, num_v, k)
+        bounds, priv_view, priv_end = barycentrics.pixel_chunks(fg, 1600, num_v, k)
         if k == 7:
             assert (priv_view >= 0).sum() >= 4  # chunks starting inside views
-        results.append(_fused._bary_bwd(*args, bounds, priv_view, priv_end, num_v))
+        results.append(barycentrics.bary_bwd(*args, bounds, priv_view, priv_end, num_v))
     at_views = np.searchsorted(fg, np.array([0, 1, 3]) * 1600).astype(np.int64)
-    results.append(_fused._bary_bwd(*args, at_views, np.full(2, -1, np.int64), at_views[:-1].copy(), num_v))
+    results.append(barycentrics.bary_bwd(*args, at_views, np.full(2, -1, np.int64), at_views[:-1].copy(), num_v))
     assert np.abs(results[0]).max() > 0
     for r in results[1:]:
         np.testing.assert_allclose(r, results[0], rtol=1e-10, atol=1e-12)

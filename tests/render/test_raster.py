@@ -186,7 +186,7 @@ def test_render_rgba_vertex_colours_and_background():
 
 
 def test_numba_texture_lookup_matches_texture():
-    from fancy123.render._fused import texture_bilinear
+    from fancy123.render.cpu.texture import texture_bilinear
     torch.manual_seed(0)
     tex = torch.rand(5, 7, 3, dtype=torch.float64)
     uv = torch.rand(200, 2, dtype=torch.float64) * 1.4 - 0.2
@@ -200,17 +200,17 @@ def test_ids_do_not_depend_on_how_faces_are_split_over_threads(example_object):
     coplanar duplicate faces tie in depth (the lower face id wins, as in face order)."""
     import numpy as np
     from fancy123.io.mesh import load_gso_object
-    from fancy123.render import _kernels
+    from fancy123.render.cpu import raster as cpu_raster
     mesh = load_gso_object(example_object)
     faces = torch.cat([mesh.faces, mesh.faces.flip(0)])  # every face twice: exact depth ties
     cams = Cameras.from_orbit([20.0], [30.0], 4.0, 96, fov_y_deg=30.0)
     clip = cams.to_clip(mesh.vertices).numpy()
     f32 = faces.to(torch.int32).numpy()
-    scr, front = _kernels.project_vertices(clip, 96, 96)
+    scr, front = cpu_raster.project_vertices(clip, 96, 96)
     results = []
     for parts in (1, 2, 3):
-        depth_p, id_p, _ = _kernels.raster_parts(clip, scr, front, f32, 96, 96, parts, 64, 8)
-        ids = id_p[0] if parts == 1 else _kernels.merge_parts(depth_p, id_p, 8)[0]
+        depth_p, id_p, _ = cpu_raster.raster_parts(clip, scr, front, f32, 96, 96, parts, 64, 8)
+        ids = id_p[0] if parts == 1 else cpu_raster.merge_parts(depth_p, id_p, 8)[0]
         results.append(np.asarray(ids[0]))
     fg = results[0] >= 0
     assert fg.sum() > 1000
@@ -226,16 +226,16 @@ def test_ids_do_not_depend_on_winding(example_object):
     winding the lower id wins, whichever of the two is turned away."""
     import numpy as np
     from fancy123.io.mesh import load_gso_object
-    from fancy123.render import _kernels
+    from fancy123.render.cpu import raster as cpu_raster
     mesh = load_gso_object(example_object)
     cams = Cameras.from_orbit([20.0, -35.0], [30.0, 200.0], 4.0, 128, fov_y_deg=30.0)
     clip = cams.to_clip(mesh.vertices).numpy()
     f = mesh.faces.to(torch.int32).numpy()
     inside_out = np.ascontiguousarray(f[:, ::-1])
-    ids, depth = _kernels.triangle_ids(clip, f, 128, 128)
+    ids, depth = cpu_raster.triangle_ids(clip, f, 128, 128)
     assert (ids >= 0).sum() > 5000
     for faces in (inside_out, np.concatenate([f, inside_out]), np.concatenate([inside_out, f])):
-        got, got_depth = _kernels.triangle_ids(clip, np.ascontiguousarray(faces), 128, 128)
+        got, got_depth = cpu_raster.triangle_ids(clip, np.ascontiguousarray(faces), 128, 128)
         np.testing.assert_array_equal(got, ids)  # ties keep the first copy: ids below F
         np.testing.assert_array_equal(got_depth, depth)
 
@@ -246,7 +246,7 @@ def test_exact_depth_ties_keep_the_lower_id_in_the_turned_away_pass():
     listed after it (the large one fills the small one's bounding box at the same depth, so
     the depth reject of the second pass must not drop a tie); listed after, it loses them."""
     import numpy as np
-    from fancy123.render import _kernels
+    from fancy123.render.cpu import raster as cpu_raster
     # clip coordinates with w = 1: NDC depth exactly 0.3 everywhere; at 12 x 12 pixels the
     # small square covers 3 x 3 pixels, few enough for the reject to look at its box
     def square(h):
@@ -256,7 +256,7 @@ def test_exact_depth_ties_keep_the_lower_id_in_the_turned_away_pass():
     small_cw, large_ccw = np.ascontiguousarray(ccw[:, ::-1]), ccw + 4
     for faces, small_wins in ((np.concatenate([small_cw, large_ccw]), True),
                               (np.concatenate([large_ccw, small_cw]), False)):
-        ids, depth = _kernels.triangle_ids(clip, np.ascontiguousarray(faces, np.int32), 12, 12)
+        ids, depth = cpu_raster.triangle_ids(clip, np.ascontiguousarray(faces, np.int32), 12, 12)
         small = (faces[ids[0]][..., 0] < 4) & (ids[0] >= 0)
         assert (ids[0] >= 0).sum() == 9 * 9
         assert small.sum() == (3 * 3 if small_wins else 0)

@@ -6,7 +6,7 @@ import torch
 from fancy123.cameras import Cameras
 from fancy123.render import (TorchRenderer, antialias, interpolate, nvdiffrast_available, rasterize,
                              render_depth, render_rgba)
-from fancy123.render.reference import embree_triangle_ids, id_agreement, pixel_rays
+from fancy123.render.raycast import embree_triangle_ids, id_agreement, pixel_rays
 from fancy123.state import Mesh
 
 

@@ -1,7 +1,14 @@
-"""Numba kernels of the CPU triangle-id search (the renderer's hot spot).
+"""CPU rasterisation (numba): the triangle-id search (the renderer's hot spot) and the
+foreground compaction.
 
-Two passes, each one parallel region (few launches: on a loaded machine every wake-up of the
-worker threads costs):
+The id search runs here for every ``torch`` renderer raster, CUDA inputs included (their clip
+coordinates are copied over and the ids copied back): it is not differentiable, and the
+barycentrics are recomputed from the clip coordinates of the hit triangle (on CPU tensors
+with the kernels by ``compact_bary``, their gradient in ``barycentrics.py``; otherwise in
+``reference/raster.py``).
+
+The id search has two passes, each one parallel region (few launches: on a loaded machine
+every wake-up of the worker threads costs):
 
 1. ``project_vertices``: screen position and NDC depth of every (view, vertex), once: a vertex
    is shared by about six faces, so this is six times fewer divisions than per-face setup.
@@ -28,6 +35,8 @@ import math
 import numba
 import numpy as np
 from numba import njit, prange
+
+from .barycentrics import bary_at
 
 BLOCK_FACES = 256   # faces per round-robin block of a part (keeps shared vertices in cache)
 SPAN_MIN_WIDTH = 4  # bounding boxes at least this many columns wider than one get per-row spans
@@ -336,58 +345,6 @@ def merge_parts(depth_parts, id_parts, band_rows):
     return tri_id, depth, fg_count
 
 
-@njit(cache=True, inline="always")
-def divmod_fast(a, b, inv_b):
-    """(a // b, a % b) for 0 <= a < 2**40, b > 0, inv_b = 1.0 / b: a float multiply and one
-    correction instead of a 64-bit integer division (tens of cycles, per pixel)."""
-    q = np.int64(a * inv_b)
-    r = a - q * b
-    if r < 0:
-        q -= 1
-        r += b
-    elif r >= b:
-        q += 1
-        r -= b
-    return q, r
-
-
-@njit(cache=True, inline="always")
-def pixel_view_row_col(pix, height, width):
-    """(view, row, col) of flat pixel index ``pix`` into (N, H, W)."""
-    q, col = divmod_fast(pix, width, 1.0 / width)
-    view, row = divmod_fast(q, height, 1.0 / height)
-    return view, row, col
-
-
-@njit(cache=True, inline="always")
-def edge_rows(table, i0, i1, i2, px, py):
-    """The rows ``a = x - px w`` and ``d = y - py w`` of the three corners (clip table rows
-    i0, i1, i2) whose cross product gives the unnormalised barycentrics at NDC (px, py)."""
-    return (table[i0, 0] - px * table[i0, 3], table[i1, 0] - px * table[i1, 3], table[i2, 0] - px * table[i2, 3],
-            table[i0, 1] - py * table[i0, 3], table[i1, 1] - py * table[i1, 3], table[i2, 1] - py * table[i2, 3])
-
-
-@njit(cache=True, inline="always")
-def bary_at(table, i0, i1, i2, row, col, height, width):
-    """Perspective-correct barycentrics and NDC depth of the pixel (row, col) on the triangle
-    of table rows i0, i1, i2 (clip coordinates); see ``raster.perspective_barycentrics``."""
-    px = (2.0 * col + 1.0) * (1.0 / width) - 1.0
-    py = 1.0 - (2.0 * row + 1.0) * (1.0 / height)
-    a0, a1, a2, d0, d1, d2 = edge_rows(table, i0, i1, i2, px, py)
-    u0 = a1 * d2 - a2 * d1
-    u1 = a2 * d0 - a0 * d2
-    u2 = a0 * d1 - a1 * d0
-    s = u0 + u1 + u2
-    if abs(s) > 1e-30:
-        inv_s = 1.0 / s
-        b0, b1, b2 = u0 * inv_s, u1 * inv_s, u2 * inv_s
-    else:
-        b0 = b1 = b2 = 1.0 / 3.0
-    z = b0 * table[i0, 2] + b1 * table[i1, 2] + b2 * table[i2, 2]
-    w = b0 * table[i0, 3] + b1 * table[i1, 3] + b2 * table[i2, 3]
-    zn = z / w if abs(w) > 1e-12 else 1.0
-    return b0, b1, b2, zn
-
 
 @njit(parallel=True, cache=True)
 def compact_bary(tri_id, fg_count, faces, num_v, table, band_rows, order, with_bary):
@@ -473,3 +430,30 @@ def triangle_ids(clip: np.ndarray, faces: np.ndarray, height: int, width: int, b
     """(tri_id (N, H, W) int32, depth (N, H, W) float32) for float32 clip (N, V, 4), int32 faces (F, 3)."""
     tri_id, depth, _, _ = triangle_ids_full(clip, faces, height, width, band_rows)
     return tri_id, depth
+
+
+def find_foreground(clip: np.ndarray, faces: np.ndarray, height: int, width: int, band_rows: int,
+                    table: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """The id search and the foreground compaction of one rasterisation.
+
+    Args:
+        clip: (N, V, 4) float32 clip coordinates; faces: (F, 3) int32.
+        table: (N * V, 4) clip coordinates (rows n * V + v) in the dtype the barycentrics are
+            wanted in, or None for no barycentrics (they are computed in torch then).
+    Returns:
+        tri_id (N, H, W) int32 (-1 on background), depth (N, H, W) float32 (+inf there),
+        fg_pix (P,) int64 flat pixel indices into N*H*W, fg_face (P,) int64, vidx (P, 3) int64
+        (``faces[fg_face]``), and with ``table`` bary (P, 3) and zndc (P,) in its dtype
+        (else empty).
+    """
+    n, v = clip.shape[0], clip.shape[1]
+    if faces.shape[0] == 0 or n == 0:
+        empty = np.zeros(0, np.int64)
+        return (np.full((n, height, width), -1, np.int32), np.full((n, height, width), np.inf, np.float32),
+                empty, empty.copy(), np.zeros((0, 3), np.int64), None, None)
+    ids, depth, fg_count, order = triangle_ids_full(clip, faces, height, width, band_rows)
+    # foreground compaction, and with a table the barycentrics' forward values, in one pass
+    with_bary = table is not None
+    fg_pix, fg_face, vidx, bary, zndc = compact_bary(ids, fg_count, faces, v, table if with_bary else
+                                                     clip.reshape(n * v, 4), band_rows, order, with_bary)
+    return ids, depth, fg_pix, fg_face, vidx, bary, zndc

@@ -1,4 +1,4 @@
-"""Reference triangle ids by ray casting (trimesh + embree), to check and benchmark the
+"""Triangle ids by ray casting (trimesh + embree), to check and benchmark the
 rasterizer: one ray per pixel centre, from the near plane to the far plane."""
 from __future__ import annotations
 

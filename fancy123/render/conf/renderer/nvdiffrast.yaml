@@ -1,2 +1,0 @@
-# NVIDIA nvdiffrast (CUDA); needs `pip install nvdiffrast` and a GPU.
-name: nvdiffrast

@@ -1,2 +1,0 @@
-# Differentiable rasteriser in torch with a numba triangle-id search (CPU; CUDA tensors work).
-name: torch
