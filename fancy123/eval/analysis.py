@@ -11,10 +11,10 @@ The closures measure how much of the gap between a baseline and an oracle an enh
 Consistency closure = ``(D_b - D_c) / (D_b - D_a)`` on the mean ``mv_disagreement`` D; PSNR
 closure = ``(P_c - P_b) / (P_a - P_b)`` on the mean 24-view PSNR P. 1 means the enhancer
 reaches the oracle, 0 that it does no better than ghosting. Means are taken over the objects
-that all three runs scored, with the same summary code as ``summary.json``; per-object
-closures, their median and the number of objects where (c) is worse than (b) come with them,
-as do per-object win counts of (c) against the initial mesh (stage ``backbone`` of the
-``--ours`` run) and against ghosting.
+that all three runs scored, with the same summary code as ``summary.json``. With them: the
+per-object closures, their median, the number of objects where (c) is worse than (b), and per
+metric (PSNR, SSIM, LPIPS) how many objects (c) is no worse than ghosting and than the initial
+mesh (stage ``backbone`` of the ``--ours`` run) on.
 
     fancy123-eval closure --oracle outputs/eval/oracle_warp0_res256 \\
         --ghosting outputs/eval/warp3_res256 --ours outputs/eval/warp3_res256 [--json closure.json]
@@ -35,8 +35,8 @@ log = logging.getLogger(__name__)
 
 ROLES = ("oracle", "ghosting", "ours")
 DEFAULT_STAGES = {"oracle": "unproject", "ghosting": "unproject", "ours": "appearance"}
-# metric -> True where higher is better; the win counts of (c) use these
-WIN_METRICS = {"psnr": True, "ssim": True, "lpips": False}
+# metric -> True where higher is better: what "no worse" means in the counts of (c) below
+NO_WORSE_METRICS = {"psnr": True, "ssim": True, "lpips": False}
 
 
 class AnalysisError(ValueError):
@@ -106,53 +106,53 @@ def closures(a: dict, b: dict, c: dict) -> dict[str, float]:
             "psnr": gap_closure(b["psnr"], c["psnr"], a["psnr"])}
 
 
-def _wins(ours: dict[str, dict], other: dict[str, dict], names: list[str]) -> dict[str, int]:
+def _no_worse(ours: dict[str, dict], other: dict[str, dict], names: list[str]) -> dict[str, int]:
     """Per metric, the number of objects where ``ours`` is at least as good as ``other``."""
     return {m: sum((ours[n][m] >= other[n][m]) if higher else (ours[n][m] <= other[n][m]) for n in names)
-            for m, higher in WIN_METRICS.items() if all(m in ours[n] and m in other[n] for n in names)}
+            for m, higher in NO_WORSE_METRICS.items() if all(m in ours[n] and m in other[n] for n in names)}
 
 
 def closure_analysis(oracle: StageRef, ghosting: StageRef, ours: StageRef) -> dict:
     """The closure report of three stages (see the module docstring); JSON-ready."""
     from .runner import summarise
 
+    refs = dict(zip(ROLES, (oracle, ghosting, ours)))
     cache: dict[Path, list[dict]] = {}
-    per_role = {role: stage_rows(ref, cache) for role, ref in zip(ROLES, (oracle, ghosting, ours))}
+    per_role = {role: stage_rows(ref, cache) for role, ref in refs.items()}
     names = [n for n in per_role["ours"] if n in per_role["oracle"] and n in per_role["ghosting"]]
     if not names:
         raise AnalysisError(f"no object was scored in all of {oracle}, {ghosting} and {ours}")
     left_out = sorted(set().union(*per_role.values()) - set(names))
     if left_out:
         log.warning("closure: %d object(s) missing from some run, left out: %s", len(left_out), ", ".join(left_out))
-    for role in ROLES:
+    for role, ref in refs.items():
         missing = [n for n in names if not {"psnr", "mv_disagreement"} <= per_role[role][n].keys()]
         if missing:
-            raise AnalysisError(f"{(oracle, ghosting, ours)[ROLES.index(role)]}: no psnr / mv_disagreement for "
-                                f"{', '.join(missing[:3])} (the closures need a stage that unprojects MV images)")
+            raise AnalysisError(f"{ref}: no psnr / mv_disagreement for {', '.join(missing[:3])} "
+                                "(the closures need a stage that unprojects MV images)")
 
     def means(rows: dict[str, dict]) -> dict:
-        return summarise([rows[n] for n in names], len(names))["stages"][next(iter(rows.values()))["stage"]]
+        """Stage means over ``names``, by the code that writes ``summary.json``."""
+        stage = rows[names[0]]["stage"]
+        return summarise([rows[n] for n in names], len(names))["stages"][stage]
 
-    stages = {role: means(per_role[role]) for role in ROLES}
-    backbone = None
-    if any(r["stage"] == "backbone" for r in cache[ours.run]):
-        backbone = stage_rows(StageRef(ours.run, "backbone"), cache)
-        if all(n in backbone for n in names):
-            stages = {"backbone": means(backbone), **stages}
-        else:
-            backbone = None
+    # the initial mesh: stage `backbone` of the run under test, where it scored every object
+    initial = [r for r in cache[ours.run] if r["stage"] == "backbone"]
+    backbone = {r["object"]: r for r in initial} if initial else None
+    if backbone is not None and not all(n in backbone for n in names):
+        backbone = None
+    stages = ({"backbone": means(backbone)} if backbone else {}) | {role: means(per_role[role]) for role in ROLES}
     mean = closures(stages["oracle"], stages["ghosting"], stages["ours"])
     per_object = {n: closures(per_role["oracle"][n], per_role["ghosting"][n], per_role["ours"][n]) for n in names}
-    out: dict = {"objects": len(names),
-                 "inputs": {role: str(ref) for role, ref in zip(ROLES, (oracle, ghosting, ours))},
+    out: dict = {"objects": len(names), "inputs": {role: str(ref) for role, ref in refs.items()},
                  "consistency_closure": mean["consistency"], "psnr_closure": mean["psnr"]}
     for key in ("consistency", "psnr"):
         vals = [p[key] for p in per_object.values() if math.isfinite(p[key])]
         out[f"{key}_closure_median_per_object"] = statistics.median(vals) if vals else math.nan
         out[f"{key}_closure_negative_objects"] = sum(v < 0 for v in vals)
-    out["ours_no_worse_than"] = {"ghosting": _wins(per_role["ours"], per_role["ghosting"], names)}
-    if backbone is not None:
-        out["ours_no_worse_than"]["backbone"] = _wins(per_role["ours"], backbone, names)
+    out["ours_no_worse_than"] = {"ghosting": _no_worse(per_role["ours"], per_role["ghosting"], names)}
+    if backbone:
+        out["ours_no_worse_than"]["backbone"] = _no_worse(per_role["ours"], backbone, names)
     out["stages"] = stages
     out["left_out"] = left_out
     out["per_object"] = per_object
