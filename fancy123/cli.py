@@ -1,13 +1,23 @@
-"""``fancy123``: run a backbone and enhancers (a Hydra app), or ``fancy123 plugins``."""
+"""``fancy123``: run a backbone and enhancers (a Hydra app), or ``fancy123 plugins``.
+
+Every mistake a user can make on the command line ends as one line on stderr and exit code 2:
+unknown components (checked before Hydra starts), Hydra's own composition errors (unknown keys,
+override syntax), and bad values (:class:`fancy123.config.ConfigError`, raised before the
+backbone runs). ``hydra.verbose=true`` or ``HYDRA_FULL_ERROR=1`` shows the traceback instead.
+"""
 from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import sys
+from typing import Any, Callable
 
+from .errors import InputError
 from .registry import PluginError
-from .state import InputError
 
+log = logging.getLogger(__name__)
 USER_ERRORS = (InputError, PluginError, FileNotFoundError)
 
 
@@ -31,11 +41,11 @@ def plugins_command(argv: list[str]) -> int:
     return 0
 
 
-def report_error(exc: BaseException, verbose: bool) -> None:
+def report_error(exc: BaseException, verbose: bool, prog: str = "fancy123") -> None:
     """One line on stderr, no traceback unless the user asked for it; then exit 2."""
     if verbose:
         raise exc
-    print(f"fancy123: error: {exc}", file=sys.stderr)
+    print(f"{prog}: error: {exc}", file=sys.stderr)
     sys.exit(2)
 
 
@@ -47,19 +57,66 @@ def _hydra_verbose() -> bool:
         return False
 
 
-def run_app() -> None:
+def _wants_traceback(argv: list[str]) -> bool:
+    """``hydra.verbose=...`` on the command line, or ``HYDRA_FULL_ERROR=1``."""
+    verbose = any(a.startswith("hydra.verbose=") and a.split("=", 1)[1].lower() not in ("false", "[]", "null")
+                  for a in argv)
+    return verbose or os.environ.get("HYDRA_FULL_ERROR") == "1"
+
+
+def hydra_error_line(exc: BaseException) -> str:
+    """One line for one of Hydra's composition errors (its own message is a screenful)."""
+    cause = exc.__cause__
+    full_key = getattr(cause, "full_key", None)
+    parent = getattr(cause, "parent_node", None)
+    if full_key and parent is not None and "not in struct" in str(cause):
+        section, _, name = str(full_key).rpartition(".")
+        if section == "enhancers":
+            return (f"{full_key}: enhancer {name!r} is not selected; enhancers=[...] selects "
+                    f"{', '.join(map(str, parent.keys())) or 'none'}")
+        keys = sorted(str(k) for k in parent.keys() if section or k != "hydra")
+        return f"{full_key}: unknown setting; {section or 'the config'} has {', '.join(keys)}"
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and not ln.strip().startswith("See https")]
+    if "Available options" in str(exc):  # a missing group option: name the available ones
+        start = next(i for i, ln in enumerate(lines) if ln.startswith("Available options"))
+        options = [ln for ln in lines[start + 1:] if not ln.startswith(("Config search path", "provider="))]
+        return f"{lines[0]}; available: {', '.join(options)}"
+    return "; ".join(lines[:2]) or type(exc).__name__
+
+
+def run_hydra_app(config_name: str, task: Callable[[Any, str], Any], prog: str) -> None:
+    """Compose ``conf/<config_name>.yaml`` with Hydra (CLI overrides, multirun) and call
+    ``task(cfg, run_dir)`` per job; every user error is one line on stderr and exit code 2."""
     import hydra
     from hydra.core.hydra_config import HydraConfig
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
 
-    @hydra.main(config_path="conf", config_name="config", version_base="1.3")
+    @hydra.main(config_path="conf", config_name=config_name, version_base="1.3")
     def _run(cfg) -> None:
-        from .pipeline import run_pipeline
         try:
-            run_pipeline(cfg, HydraConfig.get().runtime.output_dir)
+            task(cfg, HydraConfig.get().runtime.output_dir)
         except USER_ERRORS as exc:
-            report_error(exc, _hydra_verbose())
+            report_error(exc, _hydra_verbose(), prog)
 
-    _run()
+    if _wants_traceback(sys.argv[1:]):
+        _run()
+        return
+    # Hydra prints composition errors as several lines and exits 1 unless HYDRA_FULL_ERROR is
+    # set; with it set they reach this frame, which reports them in one line.
+    os.environ["HYDRA_FULL_ERROR"] = "1"
+    try:
+        _run()
+    except (HydraException, OmegaConfBaseException) as exc:
+        print(f"{prog}: error: {hydra_error_line(exc)}", file=sys.stderr)
+        sys.exit(2)
+    finally:
+        os.environ.pop("HYDRA_FULL_ERROR", None)
+
+
+def _run_task(cfg, run_dir: str) -> None:
+    from .pipeline import run_pipeline
+    run_pipeline(cfg, run_dir)
 
 
 GROUP_KINDS = {"backbone": "backbone", "enhancers": "enhancer", "renderer": "renderer"}
@@ -67,7 +124,8 @@ GROUP_KINDS = {"backbone": "backbone", "enhancers": "enhancer", "renderer": "ren
 
 def check_component_overrides(argv: list[str]) -> str | None:
     """An error line for ``backbone=``, ``enhancers=[...]`` or ``renderer=`` overrides naming
-    components nobody registered (Hydra's own message is a screenful), else None."""
+    components nobody registered and no plugin's YAML preset (Hydra's own message is a
+    screenful), else None."""
     wanted = []
     for arg in argv:
         key, sep, value = arg.lstrip("+~").partition("=")
@@ -76,26 +134,35 @@ def check_component_overrides(argv: list[str]) -> str | None:
             wanted += [(GROUP_KINDS[key], n) for n in names]
     if not wanted:
         return None
-    from .registry import build_registry
+    from pathlib import Path
+
+    from .registry import build_registry, config_dirs
     registry = build_registry()
+    groups = {kind: group for group, kind in GROUP_KINDS.items()}
     for kind, name in wanted:
-        if name not in registry.names(kind):
+        preset = any((Path(d) / groups[kind] / f"{name}.yaml").exists() for d in config_dirs())
+        if name not in registry.names(kind) and not preset:
             return (f"unknown {kind} {name!r}; registered: {', '.join(registry.names(kind))} "
                     f"(`fancy123 plugins` lists them; install the plugin that provides it)")
     return None
 
 
-def main() -> None:
-    if len(sys.argv) > 1 and sys.argv[1] == "plugins":
-        sys.exit(plugins_command(sys.argv[2:]))
+def precheck(argv: list[str], prog: str) -> None:
+    """Exit 2 with one line when the overrides name components nobody registered."""
     try:
-        problem = check_component_overrides(sys.argv[1:])
+        problem = check_component_overrides(argv)
     except PluginError as exc:
         problem = str(exc)
     if problem:
-        print(f"fancy123: error: {problem}", file=sys.stderr)
+        print(f"{prog}: error: {problem}", file=sys.stderr)
         sys.exit(2)
-    run_app()
+
+
+def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "plugins":
+        sys.exit(plugins_command(sys.argv[2:]))
+    precheck(sys.argv[1:], "fancy123")
+    run_hydra_app("config", _run_task, "fancy123")
 
 
 if __name__ == "__main__":

@@ -25,24 +25,31 @@ hookimpl = pluggy.HookimplMarker("fancy123")
 
 @hookspec
 def fancy123_register_backbones(register: "Register") -> None:
-    """Register backbones: ``register(name, fn, description="")``.
+    """Register backbones: ``register(name, fn, description="", config=None)``.
 
-    ``fn(cfg, ctx) -> BackboneOutput`` builds the first state; ``cfg`` is the ``backbone``
-    config node. A name already taken by another plugin is an error.
+    ``fn(cfg, ctx) -> RunResult`` builds the first state (and, for simulated backbones, the
+    evaluation-only ground truth). ``config``: the backbone's settings dataclass
+    (:mod:`fancy123.config`); its defaults become the Hydra option ``backbone=<name>`` and
+    ``cfg`` is a validated instance. Without one, ``cfg`` is the ``backbone`` config node (the
+    plugin ships ``backbone/<name>.yaml`` through :func:`fancy123_config_dirs`). A name already
+    taken by another plugin is an error.
     """
 
 
 @hookspec
 def fancy123_register_enhancers(register: "Register") -> None:
-    """Register enhancers: ``register(name, fn, description="")``.
+    """Register enhancers: ``register(name, fn, description="", config=None)``.
 
-    ``fn(state, cfg, ctx) -> State`` improves the state; ``cfg`` is ``enhancers.<name>``.
+    ``fn(state, cfg, ctx) -> State`` improves the state; ``cfg`` is a validated instance of
+    ``config`` (the settings dataclass, composed as ``enhancers.<name>``), or without one the
+    ``enhancers.<name>`` config node.
     """
 
 
 @hookspec
 def fancy123_register_renderers(register: "Register") -> None:
-    """Register renderers: ``register(name, factory, description="")``; ``factory(cfg)``
+    """Register renderers: ``register(name, factory, description="", config=None)``;
+    ``factory(cfg)`` (``cfg``: a validated ``config`` instance, composed as ``renderer=<name>``)
     returns an object with the ``rasterize``, ``interpolate``, ``texture`` and ``antialias``
     ops of ``fancy123.render``."""
 
@@ -65,7 +72,8 @@ def fancy123_register_conventions(register: "Callable[[Convention], None]") -> N
 @hookspec
 def fancy123_config_dirs() -> list[str]:
     """Folders laid out as Hydra config groups (``backbone/``, ``enhancers/``, ...) that hold
-    this plugin's configs; they are added to Hydra's search path."""
+    this plugin's YAML configs (presets, or the configs of components registered without a
+    config class); they are added to Hydra's search path."""
 
 
 @hookspec

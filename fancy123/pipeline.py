@@ -1,6 +1,14 @@
-"""Run a backbone, then the configured enhancers in order, calling the lifecycle hooks."""
+"""Run a backbone, then the configured enhancers in order, calling the lifecycle hooks.
+
+Every setting is checked before anything runs (:func:`plan_run`): the top level against
+:class:`fancy123.conf.run.RunConfig`, each component's node against the config dataclass it
+registered. A wrong type, a non-finite number, a value out of range or an unknown key stops the
+run with one line (:class:`fancy123.config.ConfigError`) before the backbone starts. The CLI
+(Hydra's composition) and :func:`fancy123.run` (the compose API) both end here.
+"""
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -8,34 +16,48 @@ from pathlib import Path
 from typing import Any, Callable
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from .components import BackboneOutput, StageContext
-from .registry import PluginError, Registry, build_registry, get_plugin_manager
-from .state import InputError, Mesh, StageRecord, State
+from .components import RunResult, StageContext
+from .conf.run import RunConfig
+from .config import ConfigError, as_dict, validate
+from .registry import Component, PluginError, Registry, build_registry, get_plugin_manager
+from .state import InputError, StageRecord, State
 
-log = logging.getLogger("fancy123")
+log = logging.getLogger(__name__)
+COMPONENT_SECTIONS = ("backbone", "enhancers", "renderer")
 
 
 @dataclass
-class RunResult:
-    """The final state, plus what only evaluation may read."""
+class RunPlan:
+    """A checked config: the components to run and the settings each one gets.
 
-    state: State
-    ground_truth: Mesh | None = None
-    eval_info: dict[str, Any] = field(default_factory=dict)
+    Attributes:
+        cfg: the composed config (what ``config.resolved.yaml`` records).
+        settings: the top-level settings.
+        backbone, renderer: (component, its settings).
+        enhancers: (name, component, its settings) in run order.
 
-    @property
-    def records(self) -> list[StageRecord]:
-        return self.state.history
+    A component's settings are an instance of its config dataclass, or its DictConfig node
+    when it registered none.
+    """
+
+    cfg: DictConfig
+    settings: RunConfig
+    backbone: tuple[Component, Any]
+    renderer: tuple[Component, Any]
+    enhancers: list[tuple[str, Component, Any]] = field(default_factory=list)
 
 
-def resolve_device(name: str | None) -> torch.device:
-    if name in (None, "auto"):
+def resolve_device(name: str) -> torch.device:
+    """``auto`` (CUDA when available), ``cpu``, ``cuda`` or ``cuda:N`` as a torch device."""
+    if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     dev = torch.device(name)
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise InputError(f"device={name} but no CUDA device is available (use device=cpu or auto)")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise InputError(f"device={name} but only {torch.cuda.device_count()} CUDA device(s) exist")
     return dev
 
 
@@ -45,17 +67,84 @@ def enhancer_names(cfg: DictConfig) -> list[str]:
     return list(enh.keys())
 
 
-def make_context(cfg: DictConfig, out_dir: Path | None, registry: Registry) -> StageContext:
-    renderer_name = (cfg.get("renderer") or {}).get("name", "torch")
-    renderer = registry.get("renderer", renderer_name).obj(cfg.get("renderer"))
-    output = OmegaConf.to_container(cfg.get("output") or {}, resolve=True)
-    # Files the run reads; artifact writers refuse to replace them (inputs are never modified).
-    bb = cfg.get("backbone") or {}
-    output["inputs"] = [str(Path(p).resolve()) for p in (cfg.get("input"), bb.get("mesh"), bb.get("views"))
-                        if isinstance(p, str) and p]
-    return StageContext(device=resolve_device(cfg.get("device", "auto")), renderer=renderer,
-                        out_dir=Path(out_dir) if out_dir else None, progress=bool(cfg.get("progress", True)),
-                        output=output)
+def _component_settings(comp: Component, node: Any, key: str, named: bool) -> Any:
+    """``node`` validated against ``comp.config`` (the ``name`` key of named groups dropped), or
+    the node itself for components registered without a config class."""
+    if comp.config is None:
+        return node
+    values = as_dict(node, key)
+    if named:
+        values.pop("name", None)
+    return validate(values, comp.config, key)
+
+
+def _check_convention(backbone_cfg: Any) -> None:
+    """``backbone.convention`` names a registered convention (checked before the backbone runs)."""
+    name = backbone_cfg.get("convention") if isinstance(backbone_cfg, DictConfig) else \
+        getattr(backbone_cfg, "convention", None)
+    if not isinstance(name, str):
+        return
+    from .conventions import convention_names
+    known = convention_names()
+    if name not in known:
+        raise ConfigError(f"backbone.convention={name}: must be one of {', '.join(sorted(known))}")
+
+
+def plan_run(cfg: DictConfig, registry: Registry | None = None, extra_sections: tuple[str, ...] = ()) -> RunPlan:
+    """Check every setting of ``cfg`` and look up its components (nothing runs).
+
+    ``extra_sections``: top-level keys a caller checks itself (``fancy123-eval``: ``eval``,
+    ``data``). Raises ConfigError (one line naming the key and what it accepts) or PluginError
+    (an unknown component)."""
+    registry = registry or build_registry()
+    sections = COMPONENT_SECTIONS + tuple(extra_sections)
+    top = {k: v for k, v in as_dict(cfg, "").items() if k not in sections}
+    unknown = sorted(set(top) - {f.name for f in dataclasses.fields(RunConfig)})
+    if unknown:
+        known = sorted([f.name for f in dataclasses.fields(RunConfig)] + list(sections))
+        raise ConfigError(f"{unknown[0]}: unknown setting; the config has {', '.join(known)}")
+    settings = validate(top, RunConfig, "")
+
+    bb_node = cfg.get("backbone")
+    bb_name = bb_node.get("name") if isinstance(bb_node, DictConfig) else None
+    if not bb_name:
+        raise InputError("the backbone config has no `name` (choose one: backbone=simulated, backbone=mesh, ...)")
+    bb = registry.get("backbone", bb_name)
+    bb_cfg = _component_settings(bb, bb_node, "backbone", named=True)
+    _check_convention(bb_cfg)
+
+    r_node = cfg.get("renderer")
+    r_name = (r_node.get("name") if isinstance(r_node, DictConfig) else None) or "torch"
+    rend = registry.get("renderer", r_name)
+    rend_cfg = _component_settings(rend, r_node, "renderer", named=True)
+
+    enhancers = []
+    for name in enhancer_names(cfg):
+        comp = registry.get("enhancer", name)
+        enhancers.append((name, comp, _component_settings(comp, cfg.enhancers[name], f"enhancers.{name}", named=False)))
+    return RunPlan(cfg, settings, (bb, bb_cfg), (rend, rend_cfg), enhancers)
+
+
+def _input_files(plan: RunPlan) -> tuple[str, ...]:
+    """Resolved paths of the files the run reads (artifact writers refuse to replace them)."""
+    bb_cfg = plan.backbone[1]
+    paths = [plan.settings.input]
+    for key in ("mesh", "views"):
+        if isinstance(bb_cfg, DictConfig):
+            try:
+                paths.append(bb_cfg.get(key))
+            except Exception:  # a required value nobody set: no file
+                pass
+        else:
+            paths.append(getattr(bb_cfg, key, None))
+    return tuple(str(Path(p).resolve()) for p in paths if isinstance(p, str) and p)
+
+
+def make_context(plan: RunPlan, out_dir: Path | None) -> StageContext:
+    rend, rend_cfg = plan.renderer
+    s = plan.settings
+    return StageContext(device=resolve_device(s.device), renderer=rend.obj(rend_cfg), out_dir=out_dir,
+                        progress=s.progress, output=s.output, inputs=_input_files(plan))
 
 
 def _pop_diagnostics(state: State) -> dict[str, float]:
@@ -65,38 +154,37 @@ def _pop_diagnostics(state: State) -> dict[str, float]:
 
 
 def run_pipeline(cfg: DictConfig, out_dir: Path | str | None = None, registry: Registry | None = None,
-                 on_stage: Callable[[StageRecord, State, "RunResult"], None] | None = None) -> RunResult:
-    """Run ``cfg.backbone`` then each of ``cfg.enhancers`` in order.
+                 on_stage: Callable[[StageRecord, State, RunResult], None] | None = None,
+                 extra_sections: tuple[str, ...] = ()) -> RunResult:
+    """Check ``cfg`` (:func:`plan_run`), then run ``cfg.backbone`` and each of ``cfg.enhancers`` in order.
 
-    ``on_stage(record, state, result)`` is called after every stage; it is how evaluation sees
-    the ground truth (``result.ground_truth``), which enhancers never do."""
+    ``out_dir``: the run directory (None: write no files). ``on_stage(record, state, result)``
+    is called after every stage; it is how evaluation sees the ground truth
+    (``result.ground_truth``), which enhancers never do."""
     pm = get_plugin_manager()
     registry = registry or build_registry(pm)
-    if cfg.get("seed") is not None:
-        torch.manual_seed(int(cfg.seed))
-    backbone_name = cfg.backbone.get("name")
-    if not backbone_name:
-        raise InputError("the backbone config has no `name`")
-    backbone = registry.get("backbone", backbone_name)
-    enhancers = [(n, registry.get("enhancer", n)) for n in enhancer_names(cfg)]
-    ctx = make_context(cfg, Path(out_dir) if out_dir else None, registry)
+    plan = plan_run(cfg, registry, extra_sections)
+    out_dir = Path(out_dir) if out_dir else None
+    torch.manual_seed(plan.settings.seed)
+    ctx = make_context(plan, out_dir)
     pm.hook.fancy123_run_start(cfg=cfg, ctx=ctx)
 
+    backbone, backbone_cfg = plan.backbone
     pm.hook.fancy123_before_stage(stage="backbone", index=0, state=None, ctx=ctx)
     t0 = time.perf_counter()
-    out: BackboneOutput = backbone.obj(cfg.backbone, ctx)
-    if not isinstance(out, BackboneOutput):
-        raise PluginError(f"backbone {backbone_name!r} returned {type(out).__name__}, not BackboneOutput")
-    state = out.state
-    state.mesh.validate(f"mesh from backbone {backbone_name!r}")
-    result = RunResult(state, out.ground_truth, dict(out.eval_info))
+    result = backbone.obj(backbone_cfg, ctx)
+    if not isinstance(result, RunResult):
+        raise PluginError(f"backbone {backbone.name!r} returned {type(result).__name__}, not RunResult")
+    result = dataclasses.replace(result, run_dir=out_dir)
+    state = result.state
+    state.mesh.validate(f"mesh from backbone {backbone.name!r}")
     _finish_stage("backbone", 0, state, time.perf_counter() - t0, ctx, pm, result, on_stage)
 
-    for index, (name, comp) in enumerate(enhancers, start=1):
+    for index, (name, comp, comp_cfg) in enumerate(plan.enhancers, start=1):
         ctx.stage_index = index
         pm.hook.fancy123_before_stage(stage=name, index=index, state=state, ctx=ctx)
         t0 = time.perf_counter()
-        new_state = comp.obj(state, cfg.enhancers[name], ctx)
+        new_state = comp.obj(state, comp_cfg, ctx)
         if not isinstance(new_state, State):
             raise PluginError(f"enhancer {name!r} returned {type(new_state).__name__}, not State")
         new_state.mesh.validate(f"mesh from enhancer {name!r}")

@@ -1,11 +1,18 @@
-"""The plugin manager and the registry of named components.
+"""The plugin manager, the registry of named components, and their configs in Hydra.
 
 Plugins come from three places, in this order: the built-ins (``fancy123.builtins``), the
 entry-point group ``fancy123`` (limited by ``$FANCY123_PLUGINS``, a comma list; empty = none),
 and plugins registered at run time with :func:`get_plugin_manager().register`.
+
+A component registered with a config dataclass (``register(name, fn, description,
+config=Cls)``) gets its defaults stored in Hydra's ConfigStore under its group
+(:func:`store_configs`): ``backbone/<name>``, ``enhancers/<name>`` (nested under ``<name>``),
+``renderer/<name>``. Plain defaults are stored, not the dataclass: :func:`fancy123.config.validate`
+checks the composed node, with one-line messages.
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import os
 from dataclasses import dataclass
@@ -17,6 +24,8 @@ import pluggy
 from . import hookspecs
 
 KINDS = ("backbone", "enhancer", "renderer", "metric")
+# kind -> Hydra config group of its settings (metrics have none: ``eval.metrics`` lists names)
+GROUPS = {"backbone": "backbone", "enhancer": "enhancers", "renderer": "renderer"}
 ENTRY_POINT_GROUP = "fancy123"
 BUILTIN_MODULES = (
     "fancy123.builtins.backbones",
@@ -40,6 +49,7 @@ class Component:
     plugin: str
     source: str  # "builtin" or "entry-point" or "runtime"
     description: str = ""
+    config: type | None = None  # the settings dataclass (fancy123.config), or None: a plain DictConfig
 
     def as_dict(self) -> dict[str, str]:
         return {"name": self.name, "kind": self.kind, "plugin": self.plugin, "source": self.source,
@@ -47,13 +57,20 @@ class Component:
 
 
 class Register:
-    """The callable handed to ``fancy123_register_*`` hooks: ``register(name, obj, description="")``."""
+    """The callable handed to ``fancy123_register_*`` hooks:
+    ``register(name, obj, description="", config=None)``; ``config`` is the component's settings
+    dataclass (fields made with :func:`fancy123.config.param`)."""
 
     def __init__(self, registry: "Registry", kind: str, plugin: str, source: str):
         self._registry, self.kind, self.plugin, self.source = registry, kind, plugin, source
 
-    def __call__(self, name: str, obj: Any, description: str = "") -> None:
-        self._registry.add(Component(name, self.kind, obj, self.plugin, self.source, description))
+    def __call__(self, name: str, obj: Any, description: str = "", config: type | None = None) -> None:
+        if config is not None and not (dataclasses.is_dataclass(config) and isinstance(config, type)):
+            raise PluginError(f"{self.kind} {name!r} from plugin {self.plugin!r}: config= must be a dataclass "
+                              f"type, got {config!r}")
+        if config is not None and self.kind not in GROUPS:
+            raise PluginError(f"{self.kind} {name!r} from plugin {self.plugin!r}: {self.kind}s take no config")
+        self._registry.add(Component(name, self.kind, obj, self.plugin, self.source, description, config))
 
 
 class Registry:
@@ -178,3 +195,36 @@ def config_dirs(pm: pluggy.PluginManager | None = None) -> list[str]:
         dirs.extend(str(d) for d in result)
     return dirs
 
+
+def component_node(comp: Component) -> dict[str, Any]:
+    """The composed-config defaults of a component with a config class, as its group holds them."""
+    from .config import defaults
+    values = defaults(comp.config)
+    if comp.kind == "enhancer":
+        return {comp.name: values}  # enhancers is a list group: each nests under its name
+    return {"name": comp.name, **values}
+
+
+def store_configs(registry: Registry | None = None) -> None:
+    """Put the run's and every configured component's defaults into Hydra's ConfigStore.
+
+    Called by the fancy123 SearchPathPlugin whenever Hydra builds a config loader (the CLIs,
+    the compose API, :func:`fancy123.run`), so every way of composing sees the same groups.
+    Root entries: ``run_defaults`` (:class:`fancy123.conf.run.RunConfig`) and ``data_defaults``
+    (``data``: :class:`fancy123.eval.config.DataConfig`); group ``eval/default``
+    (:class:`fancy123.eval.config.EvalConfig`).
+    """
+    from hydra.core.config_store import ConfigStore
+
+    from .conf.run import RunConfig
+    from .config import defaults
+    from .eval.config import DataConfig, EvalConfig
+
+    cs = ConfigStore.instance()
+    cs.store(name="run_defaults", node=defaults(RunConfig), provider="fancy123")
+    cs.store(name="data_defaults", node={"data": defaults(DataConfig)}, provider="fancy123")
+    cs.store(group="eval", name="default", node=defaults(EvalConfig), provider="fancy123")
+    registry = registry or build_registry()
+    for comp in registry.all():
+        if comp.config is not None:
+            cs.store(group=GROUPS[comp.kind], name=comp.name, node=component_node(comp), provider=comp.plugin)

@@ -10,10 +10,7 @@ from typing import Any
 import torch
 
 from .cameras import Cameras
-
-
-class InputError(ValueError):
-    """Bad user input (a file, an image, a config value). The CLI prints it as one line."""
+from .errors import InputError  # noqa: F401  (re-exported: components raise it from here)
 
 
 @dataclass

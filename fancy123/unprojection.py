@@ -41,15 +41,6 @@ from scipy.sparse import csgraph
 from .cameras import Cameras
 from .state import InputError, Mesh, Views
 
-DEFAULTS: dict[str, Any] = {
-    "alpha_threshold": 245 / 255,  # foreground test on the images' alpha
-    "erode_px": 3,                 # erode the foreground mask (the MV pass uses 3)
-    "min_cos": 0.05,               # weight 0 below this cosine (grazing views)
-    "cos_power": 2.0,              # weight = cos ** cos_power
-    "depth_tol": 0.01,             # relative depth tolerance of the front-surface test
-    "mode": "blend",               # "blend" (weighted mean + propagation) or "overwrite"
-}
-
 MODES = ("blend", "overwrite")
 
 
@@ -184,11 +175,13 @@ class UnprojectionPlan:
 
     @classmethod
     def build(cls, mesh: Mesh, cameras: Cameras, renderer: Any = None, *,
-              alpha_threshold: float = DEFAULTS["alpha_threshold"], erode_px: int = DEFAULTS["erode_px"],
-              min_cos: float = DEFAULTS["min_cos"], cos_power: float = DEFAULTS["cos_power"],
-              depth_tol: float = DEFAULTS["depth_tol"], mode: str = DEFAULTS["mode"],
+              alpha_threshold: float = 245 / 255, erode_px: int = 3, min_cos: float = 0.05,
+              cos_power: float = 2.0, depth_tol: float = 0.01, mode: str = "blend",
               depth: torch.Tensor | None = None) -> "UnprojectionPlan":
         """Precompute pixel positions, front-surface visibility and weights.
+
+        The parameters are those of the module docstring; ``mode`` is ``"blend"`` (weighted mean
+        + propagation) or ``"overwrite"``.
 
         ``renderer``: the renderer backend for the depth buffers (``ctx.renderer``; None = the
         default torch renderer). ``depth``: optional precomputed (N, H, W) depth buffers (0 = empty).
@@ -307,13 +300,16 @@ class UnprojectionPlan:
 
 
 def unproject_views(mesh: Mesh, views: Views, renderer: Any = None, base_colors: torch.Tensor | None = None,
-              **params) -> Mesh:
-    """A copy of ``mesh`` with vertex colours unprojected from ``views`` (parameters: ``DEFAULTS``).
+                    **params) -> Mesh:
+    """A copy of ``mesh`` with vertex colours unprojected from ``views``; ``params`` are the
+    keyword parameters of :meth:`UnprojectionPlan.build` (``alpha_threshold``, ``erode_px``,
+    ``min_cos``, ``cos_power``, ``depth_tol``, ``mode``).
 
     In mode "overwrite" ``base_colors`` defaults to the mesh's own vertex colours."""
-    unknown = set(params) - set(DEFAULTS)
+    known = ("alpha_threshold", "erode_px", "min_cos", "cos_power", "depth_tol", "mode")
+    unknown = set(params) - set(known)
     if unknown:
-        raise InputError(f"unknown unprojection parameters {sorted(unknown)}; known: {sorted(DEFAULTS)}")
+        raise InputError(f"unknown unprojection parameters {sorted(unknown)}; known: {sorted(known)}")
     plan = UnprojectionPlan.build(mesh, views.cameras, renderer, **params)
     if plan.mode == "overwrite" and base_colors is None:
         base_colors = mesh.vertex_colors

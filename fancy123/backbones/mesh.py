@@ -1,22 +1,18 @@
 """The ``mesh`` backbone: a mesh and MV images produced elsewhere, read as that tool writes them.
 
-Config (``backbone=mesh``):
-    mesh: path of the mesh file (OBJ/GLB/PLY).
-    views: MV grid PNG or folder of per-view PNGs (optional: null = no MV images).
-    convention: whose layout and frame the files use (``fancy123.conventions``).
-    frame: ``convention`` (the mesh file is in the backbone's own frame, as it writes it) or
-        ``project`` (already Y up with the input view on +Z).
-The input picture is the top-level ``input``.
+Settings: :class:`fancy123.backbones.config.MeshBackboneConfig` (``backbone.<key>``); the input
+picture is the top-level ``input``.
 """
 from __future__ import annotations
 
 import torch
 
-from ..components import BackboneOutput, StageContext
+from ..components import RunResult, StageContext
 from ..conventions import get_convention
 from ..io.images import load_input_image, load_mv_views
 from ..io.mesh import load_mesh
 from ..state import InputError, Mesh, State, Views
+from .config import MeshBackboneConfig
 
 
 def to_project_frame(mesh: Mesh, matrix) -> Mesh:
@@ -26,26 +22,22 @@ def to_project_frame(mesh: Mesh, matrix) -> Mesh:
     return mesh.with_(vertices=mesh.vertices @ m.T, faces=faces)
 
 
-def mesh_backbone(cfg, ctx: StageContext) -> BackboneOutput:
-    conv = get_convention(cfg.convention)
-    if not cfg.get("mesh"):
+def mesh_backbone(cfg: MeshBackboneConfig, ctx: StageContext) -> RunResult:
+    if not cfg.mesh:
         raise InputError("backbone=mesh needs backbone.mesh=PATH (the mesh file to enhance)")
+    conv = get_convention(cfg.convention)
     mesh = load_mesh(cfg.mesh)
-    frame = cfg.get("frame", "convention")
-    if frame == "convention":
+    if cfg.frame == "convention":
         mesh = to_project_frame(mesh, conv.mesh_matrix())
-    elif frame != "project":
-        raise InputError(f"backbone.frame must be 'convention' or 'project', got {frame!r}")
     views = None
-    if cfg.get("views"):
+    if cfg.views:
         images = load_mv_views(cfg.views, conv)
         views = Views(images, conv.mv_cameras(res=images.shape[1]))
-    if not cfg.get("input"):
+    if not cfg.input:
         raise InputError("backbone=mesh needs input=IMAGE (the RGBA picture the mesh was made from)")
-    image = load_input_image(cfg.input, res=int(cfg.get("input_res", 512)),
-                             foreground_ratio=conv.foreground_ratio,
-                             background_removal=cfg.get("input_background_removal"))
+    image = load_input_image(cfg.input, res=cfg.input_res, foreground_ratio=conv.foreground_ratio,
+                             background_removal=cfg.input_background_removal)
     if mesh.vertex_colors is None and mesh.texture is None:
         mesh = mesh.with_(vertex_colors=torch.full_like(mesh.vertices, 0.7))
     state = State(input_image=image, mesh=mesh, convention=conv.name, views=views)
-    return BackboneOutput(state=state.to(ctx.device))
+    return RunResult(state=state.to(ctx.device))

@@ -17,22 +17,12 @@ for conventions with relative elevation, tilted so it sits at elevation 0); the 
 ground truth is in that frame too. ``state.input_camera`` is None (a real backbone does not
 know the input elevation); the true one is ``eval_info["input_camera"]``.
 
-Config (``backbone=simulated``), defaults in ``DEFAULTS``:
-    object: GSO-layout folder (model.obj + texture); null = the bundled example object.
-    convention: "instantmesh", whose MV cameras, background and frame to simulate.
-    input_elevation: 0, input_azimuth: -30 (degrees, GT frame; paper protocol).
-    input_res: 512, input image size.
-    view_res: null = the convention's MV tile size.
-    mv_warp_px: 3.0, RMS length (pixels of a ``view_res`` tile) of each view's warp.
-    mv_warp_nodes: 4, lattice size of the random warp (lower = smoother).
-    remesh_faces: 50000, target face count of the re-meshed GT (InstantMesh-like density).
-    distort: 0.08, relative strength of the smooth deformation (0 = none).
-    blur: 0.02, standard deviation of the colour low-pass along the surface, in world units
-        (the object has bounding radius 1; 0.02 is about 3 px of a 320 px InstantMesh tile).
-    seed: 0.
+Settings: :class:`fancy123.backbones.config.SimulatedBackboneConfig` (``backbone.<key>``).
 """
 from __future__ import annotations
 
+import dataclasses
+import logging
 import time
 from pathlib import Path
 
@@ -41,28 +31,15 @@ import torch
 
 from .. import paths
 from ..cameras import Cameras
-from ..components import BackboneOutput, StageContext, log
+from ..components import RunResult, StageContext
 from ..conventions import Convention, get_convention
 from ..io.mesh import load_gso_object
 from ..render import render_normals, render_rgba
 from ..state import InputError, Mesh, State, Views
 from . import defects
+from .config import SimulatedBackboneConfig
 
-DEFAULTS = {
-    "object": None,
-    "convention": "instantmesh",
-    "input_elevation": 0.0,
-    "input_azimuth": -30.0,
-    "input_res": 512,
-    "view_res": None,
-    "mv_warp_px": 3.0,
-    "mv_warp_nodes": 4,
-    "remesh_faces": 50000,
-    "distort": 0.08,
-    "blur": 0.02,
-    "seed": 0,
-}
-
+log = logging.getLogger(__name__)
 
 def input_frame_rotation(conv: Convention, elevation: float, azimuth: float) -> torch.Tensor:
     """(3, 3) rotation taking the GT frame to the backbone's input-relative frame.
@@ -77,39 +54,25 @@ def input_frame_rotation(conv: Convention, elevation: float, azimuth: float) -> 
     return cam.world_to_cam[0, :3, :3].float()
 
 
-def _param(cfg, key):
-    if cfg is None:
-        return DEFAULTS[key]
-    value = cfg.get(key, None) if hasattr(cfg, "get") else getattr(cfg, key, None)
-    return DEFAULTS[key] if value is None else value
-
-
-def simulated_backbone(cfg, ctx: StageContext) -> BackboneOutput:
-    """Build the simulated backbone output (parameters in the module docstring)."""
-    p = {k: _param(cfg, k) for k in DEFAULTS}
-    conv = get_convention(p["convention"])
-    folder = Path(p["object"]) if p["object"] else paths.EXAMPLE_OBJECT
+def simulated_backbone(cfg: SimulatedBackboneConfig | None, ctx: StageContext) -> RunResult:
+    """Build the simulated backbone's first state and its ground truth (``cfg`` None: the defaults)."""
+    cfg = cfg if cfg is not None else SimulatedBackboneConfig()
+    conv = get_convention(cfg.convention)
+    folder = Path(cfg.object) if cfg.object else paths.EXAMPLE_OBJECT
     if not folder.is_dir():
         raise InputError(f"backbone.object: {folder} is not a folder (expected GSO layout: model.obj + texture)")
-    for key in ("mv_warp_px", "distort", "blur"):
-        if float(p[key]) < 0:
-            raise InputError(f"backbone.{key} must be >= 0, got {p[key]}")
-    if int(p["remesh_faces"]) < 100:
-        raise InputError(f"backbone.remesh_faces must be >= 100, got {p['remesh_faces']}")
-    if not 0 <= float(p["distort"]) < 0.5:
-        raise InputError(f"backbone.distort must be in [0, 0.5), got {p['distort']}")
     renderer = ctx.renderer
-    gen = torch.Generator().manual_seed(int(p["seed"]))
+    gen = torch.Generator().manual_seed(cfg.seed)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
 
     # ground truth in the input-relative frame
     gt = load_gso_object(folder)
-    rot = input_frame_rotation(conv, float(p["input_elevation"]), float(p["input_azimuth"]))
+    rot = input_frame_rotation(conv, cfg.input_elevation, cfg.input_azimuth)
     gt = gt.with_(vertices=gt.vertices @ rot.T)
-    in_elev = float(p["input_elevation"]) if conv.elevation_absolute else 0.0
-    input_camera = conv.input_cameras(elevation=in_elev, azimuth=0.0, res=int(p["input_res"]))
-    view_res = int(p["view_res"] or conv.view_res)
+    in_elev = cfg.input_elevation if conv.elevation_absolute else 0.0
+    input_camera = conv.input_cameras(elevation=in_elev, azimuth=0.0, res=cfg.input_res)
+    view_res = cfg.view_res or conv.view_res
     mv_cameras = conv.mv_cameras(view_res)
     timings["load"] = time.perf_counter() - t0
 
@@ -119,9 +82,9 @@ def simulated_backbone(cfg, ctx: StageContext) -> BackboneOutput:
         input_image = render_rgba(gt, input_camera, background=conv.background, renderer=renderer)[0]
         mv = render_rgba(gt, mv_cameras, background=conv.background, renderer=renderer)
         normals = render_normals(gt, mv_cameras, space="world", renderer=renderer)
-        disp = defects.smooth_warp_fields(len(mv_cameras), (view_res, view_res), float(p["mv_warp_px"]),
-                                          int(p["mv_warp_nodes"]), gen)
-        if float(p["mv_warp_px"]) > 0:
+        disp = defects.smooth_warp_fields(len(mv_cameras), (view_res, view_res), cfg.mv_warp_px,
+                                          cfg.mv_warp_nodes, gen)
+        if cfg.mv_warp_px > 0:
             mv = defects.warp_images(mv, disp).clamp(0, 1)
             normals = torch.nn.functional.normalize(defects.warp_images(normals, disp), dim=-1, eps=1e-12)
     timings["render"] = time.perf_counter() - t
@@ -129,14 +92,14 @@ def simulated_backbone(cfg, ctx: StageContext) -> BackboneOutput:
     # initial mesh: new triangulation, colours from the GT (blurred), then distortion
     t = time.perf_counter()
     verts, faces, grid_n = defects.winding_number_remesh(gt.vertices.numpy(), gt.faces.numpy(),
-                                                         int(p["remesh_faces"]))
+                                                         cfg.remesh_faces)
     timings["remesh"] = time.perf_counter() - t
     t = time.perf_counter()
     verts_t = torch.from_numpy(verts)
     faces_t = torch.from_numpy(faces)
     colors = defects.transfer_colors(gt, verts)
-    colors = defects.blur_colors(colors, verts_t, faces_t, float(p["blur"])).clamp(0, 1)
-    distorted = defects.distort_vertices(verts_t, float(p["distort"]), gen)
+    colors = defects.blur_colors(colors, verts_t, faces_t, cfg.blur).clamp(0, 1)
+    distorted = defects.distort_vertices(verts_t, cfg.distort, gen)
     mesh = Mesh(distorted.contiguous(), faces_t, colors)
     timings["colors_distort"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
@@ -153,7 +116,7 @@ def simulated_backbone(cfg, ctx: StageContext) -> BackboneOutput:
         "mv_warp_fields": disp,
         "undistorted_vertices": verts_t,
         "remesh_grid": grid_n,
-        "params": p,
+        "params": dataclasses.asdict(cfg),
         "timings": timings,
     }
-    return BackboneOutput(state=state, ground_truth=gt.to(dev), eval_info=eval_info)
+    return RunResult(state=state, ground_truth=gt.to(dev), eval_info=eval_info)

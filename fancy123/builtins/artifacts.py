@@ -6,20 +6,20 @@ import logging
 
 from ..hookspecs import hookimpl
 
-log = logging.getLogger("fancy123")
+log = logging.getLogger(__name__)
 
 
 def _not_an_input(path, ctx):
     """``path``, unless it is one of the run's input files (then an InputError)."""
     from ..state import InputError
-    if str(path.resolve()) in ctx.output.get("inputs", ()):
+    if str(path.resolve()) in ctx.inputs:
         raise InputError(f"{path}: refusing to overwrite an input file; choose another hydra.run.dir")
     return path
 
 
 @hookimpl
 def fancy123_after_stage(stage, index, state, record, ctx):
-    if ctx.out_dir is None or not ctx.output.get("stages", True):
+    if ctx.out_dir is None or not ctx.output.stages:
         return
     from ..io.mesh import save_mesh
     save_mesh(record.mesh, _not_an_input(ctx.stage_path(stage, ".glb"), ctx))
@@ -29,12 +29,13 @@ def fancy123_after_stage(stage, index, state, record, ctx):
 def fancy123_run_end(state, ctx):
     if ctx.out_dir is None:
         return
-    from ..io.atomic import atomic_write, save_mesh
+    from ..io.atomic import atomic_write
+    from ..io.mesh import save_mesh
     path = save_mesh(state.mesh, _not_an_input(ctx.out_dir / "mesh.glb", ctx))
     log.info("final mesh: %s", path)
-    if ctx.output.get("report", True):
+    if ctx.output.report:
         from ..report import make_report
-        image = make_report(state, state.history, res=int(ctx.output.get("report_res", 256)), renderer=ctx.renderer)
+        image = make_report(state, state.history, res=ctx.output.report_res, renderer=ctx.renderer)
         with atomic_write(_not_an_input(ctx.out_dir / "report.png", ctx)) as tmp:
             image.save(tmp, format="PNG")
         log.info("report: %s", ctx.out_dir / "report.png")

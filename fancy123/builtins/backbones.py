@@ -1,6 +1,5 @@
 """Built-in backbones: ``mesh`` and ``simulated``."""
-from pathlib import Path
-
+from ..backbones.config import MeshBackboneConfig, SimulatedBackboneConfig
 from ..hookspecs import hookimpl
 
 
@@ -16,10 +15,6 @@ def simulated(cfg, ctx):
 
 @hookimpl
 def fancy123_register_backbones(register):
-    register("mesh", mesh, "a mesh and MV images produced elsewhere, in a backbone's layout")
-    register("simulated", simulated, "ground-truth scan with seeded backbone defects (evaluation)")
-
-
-@hookimpl
-def fancy123_config_dirs():
-    return [str(Path(__file__).resolve().parent.parent / "backbones" / "conf")]
+    register("mesh", mesh, "a mesh and MV images produced elsewhere, in a backbone's layout", config=MeshBackboneConfig)
+    register("simulated", simulated, "ground-truth scan with seeded backbone defects (evaluation)",
+             config=SimulatedBackboneConfig)

@@ -1,6 +1,6 @@
 """Built-in enhancers."""
-from pathlib import Path
-
+from ..enhancers.appearance.config import AppearanceConfig
+from ..enhancers.unproject import UnprojectConfig
 from ..hookspecs import hookimpl
 
 
@@ -16,10 +16,6 @@ def appearance(state, cfg, ctx):
 
 @hookimpl
 def fancy123_register_enhancers(register):
-    register("unproject", unproject, "direct unprojection of the MV images (ghosting baseline)")
-    register("appearance", appearance, "2D deformation of MV images, then unprojection (paper sec. 3.3)")
-
-
-@hookimpl
-def fancy123_config_dirs():
-    return [str(Path(__file__).resolve().parent.parent / "enhancers" / "conf")]
+    register("unproject", unproject, "direct unprojection of the MV images (ghosting baseline)", config=UnprojectConfig)
+    register("appearance", appearance, "2D deformation of MV images, then unprojection (paper sec. 3.3)",
+             config=AppearanceConfig)

@@ -1,22 +1,14 @@
-# Fancy123 primary config. Component configs live beside their code and reach Hydra's
-# search path through the fancy123 SearchPathPlugin (built-ins and installed plugins alike).
+# Fancy123 primary config: which components run, in which order. Every setting's default is
+# declared once, in a config dataclass beside its code (fancy123.conf.run.RunConfig for the
+# top level, one per backbone / enhancer / renderer); the registry stores them in Hydra's
+# ConfigStore under these groups. `fancy123 --cfg job` prints the composed config.
 defaults:
   - backbone: simulated
   - enhancers: [unproject, appearance]   # run in this order; `enhancers=[]` runs none
   - renderer: torch
+  - run_defaults       # input, input_res, input_background_removal, device, seed, progress, output
   - override hydra/help: fancy123
   - _self_
-
-input: null            # the input picture (RGBA PNG); backbones that need one read it
-input_res: 512         # side of the recentred input image
-input_background_removal: null   # null (needs RGBA) or rembg
-device: auto           # auto | cpu | cuda | cuda:N
-seed: 0
-progress: true         # progress bars in long loops
-output:
-  stages: true         # write stages/NN_<stage>.glb after each stage
-  report: true         # write report.png
-  report_res: 256      # render size of each report tile
 
 hydra:
   run:

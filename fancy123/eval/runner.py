@@ -15,13 +15,16 @@ from omegaconf import DictConfig, OmegaConf
 from PIL import Image
 from tqdm import tqdm
 
+from ..config import ConfigError, validate
 from ..io.atomic import atomic_write
-from ..pipeline import run_pipeline
-from ..registry import build_registry
+from ..pipeline import plan_run, run_pipeline
+from ..registry import Registry, build_registry
 from ..state import InputError
+from .config import DataConfig, EvalConfig
 from .protocol import Evaluator, composite_white, protocol_cameras
 
-log = logging.getLogger("fancy123.eval")
+log = logging.getLogger(__name__)
+EVAL_SECTIONS = ("eval", "data")  # the top-level keys fancy123-eval adds to the run config
 SUMMARY_KEYS = ("psnr", "ssim", "lpips", "cd", "fscore", "input_iou", "input_psnr", "mv_disagreement")
 GRID_VIEWS = (0, 11)  # (elevation 0, azimuth 0) and (elevation 15, azimuth 135) of the 24 views
 TILE = 128
@@ -55,16 +58,34 @@ def _tile(img: torch.Tensor) -> np.ndarray:
     return (t[0].permute(1, 2, 0).clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)
 
 
-def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path) -> list[dict]:
-    """Rows (one per stage) of metrics for one object; writes ``row.png`` for the grid."""
+def check_settings(cfg: DictConfig, registry: Registry) -> tuple[EvalConfig, DataConfig]:
+    """Check the whole config before any object runs: the run's settings and components
+    (:func:`fancy123.pipeline.plan_run`), ``eval`` and ``data``; ConfigError names the key."""
+    plan_run(cfg, registry, EVAL_SECTIONS)
+    protocol = validate(cfg.get("eval"), EvalConfig, "eval")
+    data = validate(cfg.get("data"), DataConfig, "data")
+    known = registry.names("metric")
+    for m in protocol.metrics:
+        if m not in known:
+            raise ConfigError(f"eval.metrics: unknown metric {m!r}; registered: {', '.join(known)}")
+    if not data.shard < data.num_shards:
+        raise ConfigError(f"data.shard={data.shard}: must be < data.num_shards={data.num_shards}")
+    return protocol, data
+
+
+def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
+                    protocol: EvalConfig | None = None) -> list[dict]:
+    """Rows (one per stage) of metrics for one object; writes ``row.png`` for the grid.
+    ``protocol``: the checked ``eval`` settings (None: checked here)."""
     cfg = cfg.copy()
     OmegaConf.set_struct(cfg, False)
     cfg.backbone.object = str(obj_dir)
     registry = build_registry()
-    metric_names = list(cfg.eval.metrics)
+    protocol = protocol or validate(cfg.get("eval"), EvalConfig, "eval")
+    seed = int(cfg.get("seed", 0))
     image_metrics = {}
     geometry = False
-    for m in metric_names:
+    for m in protocol.metrics:
         comp = registry.get("metric", m)
         if getattr(comp.obj, "kind", "image") == "geometry":
             geometry = True
@@ -78,11 +99,11 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path) ->
         if result.ground_truth is None:
             raise InputError(f"backbone {cfg.backbone.name!r} keeps no ground truth; evaluate with backbone=simulated")
         if "ev" not in holder:
-            cams = protocol_cameras(state.convention, int(cfg.eval.res), tuple(cfg.eval.elevations),
-                                    int(cfg.eval.num_azimuths), device=state.device)
+            cams = protocol_cameras(state.convention, protocol.res, tuple(protocol.elevations),
+                                    protocol.num_azimuths, device=state.device)
             holder["ev"] = ev = Evaluator(result.ground_truth, cams, state.input_image,
                                           result.eval_info.get("input_camera"), image_metrics, geometry,
-                                          samples=int(cfg.eval.samples), seed=int(cfg.seed))
+                                          samples=protocol.samples, seed=seed)
             inp = state.input_image
             tiles.append(_tile(composite_white(inp)))
             tiles.extend(_tile(composite_white(ev.gt_renders[v])) for v in GRID_VIEWS)
@@ -93,7 +114,8 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path) ->
                "seconds": record.seconds, "faces": record.mesh.num_faces, "eval_seconds": time.perf_counter() - t0}
         rows.append(row)
 
-    run_pipeline(cfg, out_dir if cfg.output.stages else None, registry=registry, on_stage=on_stage)
+    run_pipeline(cfg, out_dir if cfg.output.stages else None, registry=registry, on_stage=on_stage,
+                 extra_sections=EVAL_SECTIONS)
     with atomic_write(out_dir / "row.png") as tmp:
         Image.fromarray(np.concatenate(tiles, 1)).save(tmp, format="PNG")
     return rows
@@ -103,16 +125,13 @@ def evaluate(cfg: DictConfig, run_dir: Path | str) -> dict:
     """Evaluate every selected object (resuming finished ones whose config hash matches),
     then write ``per_object.csv``, ``summary.json``, ``summary.md`` and ``grid.png``."""
     run_dir = Path(run_dir)
-    root = Path(cfg.data.root) if cfg.data.get("root") else None
-    if root is None:
+    protocol, data = check_settings(cfg, build_registry())
+    if not data.root:
         raise InputError("set data.root=DIR (a folder of GSO-layout objects, e.g. shared/gso)")
-    names = object_names(root, cfg.data.get("names"))
-    shard, shards = int(cfg.data.get("shard", 0)), int(cfg.data.get("num_shards", 1))
-    if not 0 <= shard < shards:
-        raise InputError(f"data.shard={shard} must be in [0, data.num_shards={shards})")
-    names = names[shard::shards]
+    root = Path(data.root)
+    names = object_names(root, data.names)[data.shard::data.num_shards]
     all_rows: list[dict] = []
-    for name in tqdm(names, desc="objects", unit="obj", disable=not cfg.get("progress", True)):
+    for name in tqdm(names, desc="objects", unit="obj", disable=not cfg.progress):
         obj_out = run_dir / "objects" / name
         done = obj_out / "result.json"
         h = config_hash(cfg, name)
@@ -121,7 +140,7 @@ def evaluate(cfg: DictConfig, run_dir: Path | str) -> dict:
             if cached.get("config_hash") == h and (obj_out / "row.png").exists():
                 all_rows.extend(cached["rows"])
                 continue
-        rows = evaluate_object(cfg, name, root / name, obj_out)
+        rows = evaluate_object(cfg, name, root / name, obj_out, protocol)
         with atomic_write(done) as tmp:
             tmp.write_text(json.dumps({"config_hash": h, "rows": rows}, indent=1))
         all_rows.extend(rows)

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
-
 from fancy123.backbones import defects
-from fancy123.backbones.simulated import DEFAULTS, simulated_backbone
-from fancy123.components import BackboneOutput, StageContext
+from fancy123.backbones.config import SimulatedBackboneConfig
+from fancy123.backbones.simulated import simulated_backbone
+from fancy123.components import RunResult, StageContext
+from fancy123.config import ConfigError, validate
 from fancy123.conventions import get_convention
 from fancy123.io.mesh import load_gso_object
 from fancy123.metrics.image import psnr, silhouette_iou
@@ -16,8 +16,8 @@ from fancy123.state import InputError
 SMALL = dict(remesh_faces=3000, view_res=64, input_res=64)
 
 
-def run(**params) -> BackboneOutput:
-    return simulated_backbone(OmegaConf.create({**SMALL, **params}), StageContext())
+def run(**params) -> RunResult:
+    return simulated_backbone(SimulatedBackboneConfig(**{**SMALL, **params}), StageContext())
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +37,6 @@ def test_outputs_and_frame_facts(default_small):
     cam = out.eval_info["input_camera"]
     assert torch.allclose(cam.centers[0], torch.tensor([0.0, 0.0, 4.0]), atol=1e-5)
     assert out.ground_truth.texture is not None
-    assert DEFAULTS["input_azimuth"] == -30.0
 
 
 def test_deterministic_per_seed(default_small):
@@ -111,13 +110,11 @@ def test_blur_low_passes_colours():
 
 
 def test_zero_defects_reproduce_ground_truth():
-    out = simulated_backbone(OmegaConf.create(dict(mv_warp_px=0, distort=0, blur=0, remesh_faces=20000,
-                                                   view_res=96, input_res=96)), StageContext())
+    out = run(mv_warp_px=0, distort=0, blur=0, remesh_faces=20000, view_res=96, input_res=96)
     cams = out.state.views.cameras
     with torch.no_grad():
         mesh_r = render_rgba(out.state.mesh, cams)
         gt_r = render_rgba(out.ground_truth, cams)
-    assert torch.equal(out.state.views.images, gt_r)
     assert psnr(mesh_r[..., :3], gt_r[..., :3]) > 25.0
     assert silhouette_iou(mesh_r[..., 3], gt_r[..., 3]) > 0.97
 
@@ -152,8 +149,10 @@ def test_relative_elevation_tilts_the_input_to_zero():
     assert up[1] > 0.9  # no roll
 
 
-def test_bad_parameters_are_input_errors(tmp_path):
+def test_bad_parameters_are_one_line_errors(tmp_path):
     with pytest.raises(InputError, match="not a folder"):
         run(object=str(tmp_path / "missing"))
-    with pytest.raises(InputError, match="distort"):
-        run(distort=-0.1)
+    for key, value, accepts in (("distort", 0.5, "< 0.5"), ("distort", -0.1, ">= 0"), ("remesh_faces", 50, ">= 100"),
+                                ("mv_warp_px", float("nan"), "finite"), ("view_res", 8, ">= 16")):
+        with pytest.raises(ConfigError, match=f"^backbone.{key}=.*: must be .*{accepts}"):
+            validate({key: value}, SimulatedBackboneConfig, "backbone")

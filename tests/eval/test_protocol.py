@@ -1,9 +1,11 @@
 """Sanity of the evaluation protocol on a real scan."""
+import math
+
 import torch
 
 from fancy123.eval.protocol import Evaluator, protocol_cameras
 from fancy123.io import load_gso_object
-from fancy123.metrics.image import psnr, ssim
+from fancy123.metrics.image import PSNR_CAP, psnr, ssim
 from fancy123.metrics.lpips import lpips_alex
 
 
@@ -18,13 +20,26 @@ def _evaluator(gt, res=96):
                      samples=100_000)
 
 
-def test_ground_truth_against_itself_is_perfect(example_object, weights_dir):
+def _turned(mesh, degrees):
+    """The mesh rotated about Y (a pose error every metric should see)."""
+    a = math.radians(degrees)
+    rot = torch.tensor([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+    return mesh.with_(vertices=mesh.vertices @ rot.T)
+
+
+def test_scores_get_worse_with_the_size_of_a_pose_error(example_object, weights_dir):
     gt = load_gso_object(example_object)
-    scores, renders = _evaluator(gt).score(gt)
+    ev = _evaluator(gt)
+    (exact, renders), (small, _), (large, _) = (ev.score(_turned(gt, d)) for d in (0, 3, 10))
     assert renders.shape == (24, 96, 96, 4)
-    assert scores["psnr"] > 40 and scores["lpips"] < 0.01 and scores["ssim"] > 0.999
-    assert scores["cd"] < 1e-4 and scores["fscore"] == 1.0
-    assert scores["input_iou"] > 0.999 and scores["input_psnr"] > 40
+    # the ground truth itself: identical renders (the PSNR cap), two independent samplings of one surface
+    assert exact["psnr"] == PSNR_CAP and exact["input_iou"] == 1.0 and exact["lpips"] < 1e-6
+    assert 0 < exact["cd"] < 1e-4 and exact["fscore"] == 1.0
+    # every metric ranks the poses in order (geometry included: moved vertices are scored anew)
+    assert PSNR_CAP > small["psnr"] > large["psnr"] and small["input_psnr"] > large["input_psnr"]
+    assert exact["ssim"] > small["ssim"] > large["ssim"] and small["lpips"] < large["lpips"]
+    assert exact["cd"] < small["cd"] < large["cd"] and exact["fscore"] >= small["fscore"] >= large["fscore"]
+    assert 1.0 > small["input_iou"] > large["input_iou"]
 
 
 def test_blurred_copy_scores_worse_on_every_appearance_metric(example_object, weights_dir):
@@ -37,4 +52,4 @@ def test_blurred_copy_scores_worse_on_every_appearance_metric(example_object, we
     good, _ = ev.score(gt)
     bad, _ = ev.score(copy)
     assert bad["psnr"] < good["psnr"] and bad["ssim"] < good["ssim"] and bad["lpips"] > good["lpips"]
-    assert bad["cd"] == good["cd"]  # same geometry
+    assert bad["input_psnr"] < good["input_psnr"] and bad["input_iou"] == good["input_iou"]  # same silhouette

@@ -1,19 +1,31 @@
 """An example Fancy123 plugin, laid out as a third-party package would be.
 
 It adds the enhancer ``example_sharpen`` (an unsharp mask on vertex colours over the mesh
-graph) and its Hydra config ``enhancers/example_sharpen.yaml``::
+graph) with its settings declared once, as the dataclass :class:`SharpenConfig` (defaults,
+docs and ranges), and a YAML preset ``enhancers/example_sharpen_strong.yaml``::
 
     pip install -e plugins/fancy123-example
     fancy123 enhancers=[unproject,example_sharpen] enhancers.example_sharpen.amount=0.8
+    fancy123 enhancers=[unproject,example_sharpen_strong]     # the preset
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
 import fancy123
+from fancy123.config import param
 from fancy123.state import InputError, State
+
+
+@dataclass
+class SharpenConfig:
+    """Settings of ``example_sharpen`` (``enhancers.example_sharpen.<key>``)."""
+
+    amount: float = param(0.5, "strength of the unsharp mask (0 = no change)", ge=0, le=4)
+    iterations: int = param(2, "neighbour-averaging rounds of the blur it subtracts", ge=1, le=50)
 
 
 def vertex_neighbour_mean(values: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -26,25 +38,27 @@ def vertex_neighbour_mean(values: torch.Tensor, faces: torch.Tensor) -> torch.Te
     return torch.where(count > 0, total / count.clamp_min(1), values)
 
 
-def sharpen(state: State, cfg, ctx) -> State:
-    """Unsharp mask: colour + amount * (colour - blurred colour), ``iterations`` blur rounds."""
+def sharpen(state: State, cfg: SharpenConfig, ctx) -> State:
+    """Unsharp mask: colour + amount * (colour - blurred colour), ``iterations`` blur rounds.
+    ``cfg``: the validated settings (checked before the backbone runs)."""
     mesh = state.mesh
     if mesh.vertex_colors is None:
         raise InputError("example_sharpen needs vertex colours; run an enhancer that makes them first "
                          "(e.g. enhancers=[unproject,example_sharpen])")
     blurred = mesh.vertex_colors
-    for _ in range(int(cfg.iterations)):
+    for _ in range(cfg.iterations):
         blurred = vertex_neighbour_mean(blurred, mesh.faces)
-    sharp = (mesh.vertex_colors + float(cfg.amount) * (mesh.vertex_colors - blurred)).clamp(0, 1)
+    sharp = (mesh.vertex_colors + cfg.amount * (mesh.vertex_colors - blurred)).clamp(0, 1)
     state.mesh = mesh.with_(vertex_colors=sharp)
     return state
 
 
 @fancy123.hookimpl
 def fancy123_register_enhancers(register):
-    register("example_sharpen", sharpen, "unsharp mask on vertex colours (example plugin)")
+    register("example_sharpen", sharpen, "unsharp mask on vertex colours (example plugin)", config=SharpenConfig)
 
 
 @fancy123.hookimpl
 def fancy123_config_dirs():
+    # YAML presets only; the defaults come from SharpenConfig.
     return [str(Path(__file__).resolve().parent / "conf")]

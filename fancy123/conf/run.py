@@ -1,0 +1,33 @@
+"""Settings of a run that belong to no component: the input picture, the device, the seed and
+what to write (``fancy123 <key>=<value>``). Their defaults reach Hydra as the ConfigStore entry
+``run_defaults`` (``conf/config.yaml`` lists it); the components' settings sit beside their code.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..config import param, section
+
+
+@dataclass
+class OutputConfig:
+    """What a run writes besides ``mesh.glb`` (``output.<key>``)."""
+
+    stages: bool = param(True, "write stages/NN_<stage>.glb after each stage")
+    report: bool = param(True, "write report.png (input, then every stage from three views)")
+    report_res: int = param(256, "render size of each report tile (pixels)", ge=16)
+
+
+@dataclass
+class RunConfig:
+    """The top level of ``fancy123``'s config (besides ``backbone``, ``enhancers``, ``renderer``)."""
+
+    input: str | None = param(None, "the input picture (RGBA PNG); backbones that need one read it")
+    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16)
+    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
+                                                 choices=["rembg"])
+    device: str = param("auto", "torch device of the run", pattern=r"auto|cpu|cuda(:\d+)?",
+                        accepts="one of auto, cpu, cuda, cuda:N")
+    seed: int = param(0, "seed of torch (and of the simulated backbone's defects)", ge=0)
+    progress: bool = param(True, "progress bars in long loops")
+    output: OutputConfig = section(OutputConfig, "what to write")
