@@ -29,9 +29,9 @@ def tri_area_px(xy, res):
     return 0.5 * abs(float((b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])))
 
 
-def test_antialiased_coverage_is_close_to_the_area():
-    xy = torch.tensor([[-0.71, -0.63], [0.77, -0.41], [-0.13, 0.69]], dtype=torch.float64)
-    faces = torch.tensor([[0, 1, 2]])
+def test_antialiased_coverage_is_close_to_the_area(device):
+    xy = torch.tensor([[-0.71, -0.63], [0.77, -0.41], [-0.13, 0.69]], dtype=torch.float64, device=device)
+    faces = torch.tensor([[0, 1, 2]], device=device)
     res = 32
     hard = rasterize(ortho_clip(xy), faces, res).mask.sum().item()
     soft = aa_coverage(ortho_clip(xy), faces, res).sum().item()
@@ -40,12 +40,12 @@ def test_antialiased_coverage_is_close_to_the_area():
     assert abs(hard - area) > 0  # the hard mask is quantised; the soft one tracks the true area
 
 
-def test_silhouette_gradient_matches_finite_difference():
+def test_silhouette_gradient_matches_finite_difference(device):
     torch.manual_seed(1)
-    xy = torch.tensor([[-0.71, -0.63], [0.77, -0.41], [-0.13, 0.69], [0.6, 0.55]], dtype=torch.float64)
-    faces = torch.tensor([[0, 1, 2], [1, 3, 2]])
+    xy = torch.tensor([[-0.71, -0.63], [0.77, -0.41], [-0.13, 0.69], [0.6, 0.55]], dtype=torch.float64, device=device)
+    faces = torch.tensor([[0, 1, 2], [1, 3, 2]], device=device)
     res = 24
-    target = torch.rand(1, res, res, dtype=torch.float64)
+    target = torch.rand(1, res, res, dtype=torch.float64, device=device)
 
     def loss(p):
         return ((aa_coverage(ortho_clip(p), faces, res) - target) ** 2).sum()
@@ -64,11 +64,11 @@ def test_silhouette_gradient_matches_finite_difference():
     assert grad.abs().sum() > 0
 
 
-def test_moving_an_edge_outward_grows_the_mask_by_its_length():
+def test_moving_an_edge_outward_grows_the_mask_by_its_length(device):
     """d(sum of coverage)/d(shift of a vertical edge) ~ its length in pixels, sign +."""
     res = 40
-    xy = torch.tensor([[-0.5, -0.6], [0.31, -0.6], [0.31, 0.6], [-0.5, 0.6]], dtype=torch.float64)
-    faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
+    xy = torch.tensor([[-0.5, -0.6], [0.31, -0.6], [0.31, 0.6], [-0.5, 0.6]], dtype=torch.float64, device=device)
+    faces = torch.tensor([[0, 1, 2], [0, 2, 3]], device=device)
     p = xy.clone().requires_grad_()
     aa_coverage(ortho_clip(p), faces, res).sum().backward()
     # moving the right edge (vertices 1, 2) right by dx NDC adds dx * res / 2 * height_px pixels
@@ -84,10 +84,10 @@ def test_moving_an_edge_outward_grows_the_mask_by_its_length():
     assert math.isclose(grown.item(), 0.5 * height_px, rel_tol=0.05)
 
 
-def test_interior_edges_are_not_blended():
+def test_interior_edges_are_not_blended(device):
     """Two coplanar triangles of one quad: the shared diagonal is no silhouette."""
-    xy = torch.tensor([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]], dtype=torch.float64)
-    faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
+    xy = torch.tensor([[-0.5, -0.5], [0.5, -0.5], [0.5, 0.5], [-0.5, 0.5]], dtype=torch.float64, device=device)
+    faces = torch.tensor([[0, 1, 2], [0, 2, 3]], device=device)
     clip = ortho_clip(xy)
     rast = rasterize(clip, faces, 16)
     col = torch.where(rast.tri_id[..., None] == 0, 1.0, 0.0).to(torch.float64).expand(-1, -1, -1, 2)
@@ -124,9 +124,9 @@ def test_perspective_mesh_gradients_and_cached_rerender(example_object):
     assert (alpha > 0).sum() > (alpha == 1).sum()  # some partially covered pixels
 
 
-def test_cpu_kernels_match_the_torch_reference(example_object):
-    """The renderer with the numba kernels and the one with the plain torch reference (what CUDA
-    runs) give the same ids, images and gradients through the four ops."""
+def test_cpu_kernels_match_the_torch_reference(example_object, device):
+    """The renderer with the numba kernels (CPU) and the one with the plain torch reference (on
+    ``device``: what CUDA runs) give the same ids, images and gradients through the four ops."""
     from fancy123.io.mesh import load_gso_object
     mesh = load_gso_object(example_object)
     cams = Cameras.from_orbit([20.0, -10.0], [30.0, 150.0], 4.0, 48, fov_y_deg=30.0)
@@ -134,29 +134,31 @@ def test_cpu_kernels_match_the_torch_reference(example_object):
     verts = mesh.vertices.double()
     target = torch.rand(2, 48, 48, 4, dtype=torch.float64)
     results = []
-    for r in (TorchRenderer(), TorchRenderer(cpu_kernels=False)):
-        v = verts.clone().requires_grad_()
-        c = cols.clone().requires_grad_()
-        cam64 = Cameras(cams.world_to_cam.double(), cams.projection.double(), cams.resolution, cams.kind)
+    for r, dev in ((TorchRenderer(), "cpu"), (TorchRenderer(cpu_kernels=False), device)):
+        v = verts.to(dev).requires_grad_()
+        c = cols.to(dev).requires_grad_()
+        faces = mesh.faces.to(dev)
+        cam64 = Cameras(cams.world_to_cam.double(), cams.projection.double(), cams.resolution, cams.kind).to(dev)
         clip = cam64.to_clip(v)
-        rast = r.rasterize(clip, mesh.faces, 48)
-        rgb = r.interpolate(c, rast, mesh.faces)
+        rast = r.rasterize(clip, faces, 48)
+        rgb = r.interpolate(c, rast, faces)
         m = rast.mask[..., None].double()
-        img = r.antialias(torch.cat([rgb * m + (1 - m), m], -1), rast, clip, mesh.faces)
-        loss = ((img - target) ** 2).sum() + (rast.zndc * target[..., 0]).sum()
+        img = r.antialias(torch.cat([rgb * m + (1 - m), m], -1), rast, clip, faces)
+        tgt = target.to(dev)
+        loss = ((img - tgt) ** 2).sum() + (rast.zndc * tgt[..., 0]).sum()
         loss.backward()
-        results.append((rast.tri_id, img.detach(), v.grad, c.grad))
+        results.append([x.cpu() for x in (rast.tri_id, img.detach(), v.grad, c.grad)])
     assert results[0][1][..., 3].sum() > 100 and results[0][2].abs().max() > 0
     assert torch.equal(results[0][0], results[1][0])
     for a, b in zip(*results):
         assert torch.allclose(a.double(), b.double(), rtol=1e-7, atol=1e-9)
 
 
-def test_one_pass_render_rgba_matches_the_four_op_composition(example_object):
+def test_one_pass_render_rgba_matches_the_four_op_composition(example_object, device):
     """render_rgba's one-pass CPU path (foreground-only shading, numba composite + blend; for
     vertex colours one autograd node for the whole render) gives the same images and gradients
     as rasterize/interpolate/texture/antialias composed, with the CPU kernels and with the
-    torch reference, with and without antialiasing."""
+    torch reference (on ``device``), with and without antialiasing."""
     from fancy123.io.mesh import load_gso_object
     mesh = load_gso_object(example_object)
     cams = Cameras.from_orbit([20.0, -10.0], [30.0, 150.0], 4.0, 40, fov_y_deg=30.0)
@@ -174,21 +176,22 @@ def test_one_pass_render_rgba_matches_the_four_op_composition(example_object):
 
     def composed(r):
         def render(m, bg, aa):
-            clip = cam64.to_clip(m.vertices)
-            return composite_rgba(r, m, r.rasterize(clip, m.faces, cam64.resolution), clip, bg, aa)
+            cam = cam64.to(m.device)
+            clip = cam.to_clip(m.vertices)
+            return composite_rgba(r, m, r.rasterize(clip, m.faces, cam.resolution), clip, bg, aa)
         return render
 
     for name, kw, aa in cases:
         results = []
-        for render in (one_pass, composed(kernels), composed(reference)):
-            v = mesh.vertices.double().clone().requires_grad_()
-            m = mesh.with_(vertices=v, **kw)
-            m = m.with_(**{k: getattr(m, k).double().clone().requires_grad_()
-                           for k in ("vertex_colors", "texture") if getattr(m, k) is not None})
+        for render, dev in ((one_pass, "cpu"), (composed(kernels), "cpu"), (composed(reference), device)):
+            m = mesh.with_(**kw).to(dev)
+            v = m.vertices.double().requires_grad_()
+            m = m.with_(vertices=v, **{k: getattr(m, k).double().clone().requires_grad_()
+                                       for k in ("vertex_colors", "texture") if getattr(m, k) is not None})
             leaves = [v] + [x for x in (m.vertex_colors, m.texture) if x is not None]
             img = render(m, (0.2, 0.5, 1.0), aa)
-            ((img - target) ** 2).sum().backward()
-            results.append([img.detach()] + [x.grad for x in leaves])
+            ((img - target.to(dev)) ** 2).sum().backward()
+            results.append([x.cpu() for x in [img.detach()] + [x.grad for x in leaves]])
         assert len(results[0]) == (2 if name == "grey" else 3)
         assert results[0][1].abs().max() > 0
         for other in results[1:]:

@@ -24,37 +24,38 @@ def planar_bary(p, tri):
     return torch.stack([1 - l1 - l2, l1, l2], -1)
 
 
-def test_single_triangle_orthographic_clip():
+def test_single_triangle_orthographic_clip(device):
     h, w = 12, 16
     tri = torch.tensor([[-0.8, -0.7], [0.9, -0.5], [-0.2, 0.85]], dtype=torch.float64)
     z = torch.tensor([0.1, -0.3, 0.5], dtype=torch.float64)
     clip = torch.cat([tri, z[:, None], torch.ones(3, 1, dtype=torch.float64)], -1)[None]
     faces = torch.tensor([[0, 1, 2]])
-    rast = rasterize(clip, faces, (h, w))
+    rast = rasterize(clip.to(device), faces.to(device), (h, w))
+    tri_id, bary, zndc = rast.tri_id.cpu(), rast.bary.cpu(), rast.zndc.cpu()
     px, py = pixel_centres(h, w)
     b = planar_bary(torch.stack([px, py], -1), tri)
     inside = (b > 0).all(-1)
-    assert torch.equal(rast.tri_id[0] >= 0, inside)
-    assert rast.tri_id[0][inside].eq(0).all() and rast.tri_id[0][~inside].eq(-1).all()
-    assert torch.allclose(rast.bary[0][inside], b[inside], atol=1e-6)
-    assert torch.allclose(rast.zndc[0][inside], (b[inside] * z).sum(-1), atol=1e-6)
-    assert rast.zndc[0][~inside].eq(1.0).all()
-    assert rast.bary[0][~inside].eq(0).all()
+    assert torch.equal(tri_id[0] >= 0, inside)
+    assert tri_id[0][inside].eq(0).all() and tri_id[0][~inside].eq(-1).all()
+    assert torch.allclose(bary[0][inside], b[inside], atol=1e-6)
+    assert torch.allclose(zndc[0][inside], (b[inside] * z).sum(-1), atol=1e-6)
+    assert zndc[0][~inside].eq(1.0).all()
+    assert bary[0][~inside].eq(0).all()
 
 
-def test_perspective_correct_barycentrics_on_tilted_plane():
+def test_perspective_correct_barycentrics_on_tilted_plane(device):
     """Interpolated world positions must lie on the pixel's ray and on the plane (screen-linear
     interpolation of a tilted plane would not)."""
-    cams = Cameras.from_orbit([0.0], [0.0], 3.0, 24, fov_y_deg=40.0, dtype=torch.float64)
+    cams = Cameras.from_orbit([0.0], [0.0], 3.0, 24, fov_y_deg=40.0, dtype=torch.float64, device=device)
     # a square tilted 60 degrees about X, through the origin
     s, c = math.sin(math.radians(60)), math.cos(math.radians(60))
-    verts = torch.tensor([[-1, -c, -s], [1, -c, -s], [1, c, s], [-1, c, s]], dtype=torch.float64) * 0.6
-    faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
+    verts = torch.tensor([[-1, -c, -s], [1, -c, -s], [1, c, s], [-1, c, s]], dtype=torch.float64, device=device) * 0.6
+    faces = torch.tensor([[0, 1, 2], [0, 2, 3]], device=device)
     clip = cams.to_clip(verts)
     rast = rasterize(clip, faces, cams.resolution)
     assert rast.mask.sum() > 50
     pos = interpolate(verts, rast, faces)[0][rast.mask[0]]       # (P, 3)
-    normal = torch.tensor([0.0, -s, c], dtype=torch.float64)
+    normal = torch.tensor([0.0, -s, c], dtype=torch.float64, device=device)
     assert (pos @ normal).abs().max() < 1e-9                       # on the plane
     px, _ = cams.project(pos)
     rows, cols = torch.nonzero(rast.mask[0], as_tuple=True)
@@ -64,14 +65,14 @@ def test_perspective_correct_barycentrics_on_tilted_plane():
 
 
 @pytest.mark.parametrize("kind", ["perspective", "orthographic"])
-def test_quad_at_known_depth(kind):
+def test_quad_at_known_depth(kind, device):
     opts = dict(fov_y_deg=30.0) if kind == "perspective" else dict(ortho_extent=1.0)
     cams = Cameras.from_orbit([0.0, 0.0], [0.0, 90.0], 4.0, (20, 30), **opts)
     d = 0.25  # quad facing the first camera at world z = d: depth 4 - d
     verts = torch.tensor([[-0.5, -0.5, d], [0.5, -0.5, d], [0.5, 0.5, d], [-0.5, 0.5, d]])
     faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
     mesh = Mesh(verts, faces)
-    depth = render_depth(mesh, cams)
+    depth = render_depth(mesh.to(device), cams.to(device)).cpu()
     fg = depth[0] > 0
     assert torch.allclose(depth[0][fg], torch.full_like(depth[0][fg], 4 - d), atol=1e-5)
     # pixel coverage of the quad matches its projected extent
@@ -103,15 +104,15 @@ def test_shared_edges_are_watertight():
     assert (rast.tri_id[0][inner] >= 0).all()
 
 
-def test_gradcheck_interpolate_wrt_clip_and_attr():
+def test_gradcheck_interpolate_wrt_clip_and_attr(device):
     torch.manual_seed(0)
-    cams = Cameras.from_orbit([10.0], [20.0], 3.0, 10, fov_y_deg=45.0, dtype=torch.float64)
+    cams = Cameras.from_orbit([10.0], [20.0], 3.0, 10, fov_y_deg=45.0, dtype=torch.float64, device=device)
     verts = torch.tensor([[-0.7, -0.6, 0.1], [0.8, -0.4, -0.2], [0.0, 0.8, 0.3], [0.6, 0.6, -0.5]],
-                         dtype=torch.float64)
-    faces = torch.tensor([[0, 1, 2], [1, 3, 2]])
+                         dtype=torch.float64, device=device)
+    faces = torch.tensor([[0, 1, 2], [1, 3, 2]], device=device)
     clip0 = cams.to_clip(verts).detach()
     rast = rasterize(clip0, faces, 10)  # ids fixed: gradcheck perturbs far less than a pixel
-    weights = torch.rand(1, 10, 10, 3, dtype=torch.float64)
+    weights = torch.rand(1, 10, 10, 3, dtype=torch.float64, device=device)
 
     def f(clip, col):
         r = rasterize(clip, faces, 10)
@@ -119,50 +120,51 @@ def test_gradcheck_interpolate_wrt_clip_and_attr():
         return ((interpolate(col, r, faces) * weights).sum(), (r.zndc * weights[..., 0]).sum())
 
     clip = clip0.clone().requires_grad_()
-    col = torch.rand(4, 3, dtype=torch.float64, requires_grad=True)
+    col = torch.rand(4, 3, dtype=torch.float64, device=device, requires_grad=True)
     assert torch.autograd.gradcheck(f, (clip, col), eps=1e-6, atol=1e-5)
 
 
-def test_interpolate_per_view_and_shared_attributes():
-    cams = Cameras.from_orbit([0.0, 30.0], [0.0, 45.0], 3.0, 16, fov_y_deg=40.0)
-    verts = torch.tensor([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.0, 0.6, 0.0]])
-    faces = torch.tensor([[0, 1, 2]])
+def test_interpolate_per_view_and_shared_attributes(device):
+    cams = Cameras.from_orbit([0.0, 30.0], [0.0, 45.0], 3.0, 16, fov_y_deg=40.0, device=device)
+    verts = torch.tensor([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.0, 0.6, 0.0]], device=device)
+    faces = torch.tensor([[0, 1, 2]], device=device)
     rast = rasterize(cams.to_clip(verts), faces, 16)
-    col = torch.eye(3)
+    col = torch.eye(3, device=device)
     shared = interpolate(col, rast, faces)
     per_view = interpolate(torch.stack([col, 2 * col]), rast, faces)
     assert torch.allclose(per_view[0], shared[0]) and torch.allclose(per_view[1], 2 * shared[1])
-    assert torch.allclose(shared.sum(-1)[rast.mask], torch.ones(int(rast.mask.sum())), atol=1e-5)
+    assert torch.allclose(shared.sum(-1)[rast.mask], torch.ones(int(rast.mask.sum()), device=device), atol=1e-5)
     assert shared[~rast.mask].eq(0).all()
 
 
-def test_texture_orientation_and_bilinear():
-    tex = torch.arange(4 * 6 * 1, dtype=torch.float64).view(4, 6, 1)
+def test_texture_orientation_and_bilinear(device):
+    tex = torch.arange(4 * 6 * 1, dtype=torch.float64, device=device).view(4, 6, 1)
     # texel (row i, col j) centre: u = (j + .5) / 6, v = 1 - (i + .5) / 4 (v origin at the bottom)
-    i, j = torch.meshgrid(torch.arange(4.0, dtype=torch.float64), torch.arange(6.0, dtype=torch.float64), indexing="ij")
+    i, j = torch.meshgrid(torch.arange(4.0, dtype=torch.float64, device=device),
+                          torch.arange(6.0, dtype=torch.float64, device=device), indexing="ij")
     uv = torch.stack([(j + 0.5) / 6, 1 - (i + 0.5) / 4], -1)
     assert torch.allclose(texture(tex, uv), tex)
     # halfway between two texels in a row: their mean
-    mid = texture(tex, torch.tensor([[1.0 / 6, 1 - 0.5 / 4]], dtype=torch.float64))
+    mid = texture(tex, torch.tensor([[1.0 / 6, 1 - 0.5 / 4]], dtype=torch.float64, device=device))
     assert torch.allclose(mid, (tex[0, 0] + tex[0, 1]) / 2)
     # wrap vs clamp at the left border
-    edge = torch.tensor([[0.0, 1 - 0.5 / 4]], dtype=torch.float64)
+    edge = torch.tensor([[0.0, 1 - 0.5 / 4]], dtype=torch.float64, device=device)
     assert torch.allclose(texture(tex, edge, "wrap"), (tex[0, 0] + tex[0, 5]) / 2)
     assert torch.allclose(texture(tex, edge, "clamp"), tex[0, 0])
-    t = torch.rand(5, 7, 2, dtype=torch.float64, requires_grad=True)
-    u = (torch.rand(3, 4, 2, dtype=torch.float64) * 0.8 + 0.1).requires_grad_()
+    t = torch.rand(5, 7, 2, dtype=torch.float64, device=device, requires_grad=True)
+    u = (torch.rand(3, 4, 2, dtype=torch.float64, device=device) * 0.8 + 0.1).requires_grad_()
     assert torch.autograd.gradcheck(lambda a, b: texture(a, b), (t, u), eps=1e-6, atol=1e-5)
 
 
-def test_render_normals_of_sphere():
+def test_render_normals_of_sphere(device):
     import trimesh
     sph = trimesh.creation.icosphere(4, radius=0.8)
-    mesh = Mesh(torch.tensor(sph.vertices, dtype=torch.float32), torch.tensor(sph.faces, dtype=torch.int64))
-    cams = Cameras.from_orbit([20.0, -10.0], [30.0, 200.0], 3.0, 32, fov_y_deg=40.0)
+    mesh = Mesh(torch.tensor(sph.vertices, dtype=torch.float32), torch.tensor(sph.faces, dtype=torch.int64)).to(device)
+    cams = Cameras.from_orbit([20.0, -10.0], [30.0, 200.0], 3.0, 32, fov_y_deg=40.0, device=device)
     world = render_normals(mesh, cams, "world")
     pos = interpolate(mesh.vertices, rasterize(cams.to_clip(mesh.vertices), mesh.faces, 32), mesh.faces)
     fg = world.norm(dim=-1) > 0
-    assert torch.allclose(world.norm(dim=-1)[fg], torch.ones(int(fg.sum())), atol=1e-5)
+    assert torch.allclose(world.norm(dim=-1)[fg], torch.ones(int(fg.sum()), device=device), atol=1e-5)
     cos = (world * torch.nn.functional.normalize(pos, dim=-1)).sum(-1)[fg]
     assert cos.min() > 0.995
     cam = render_normals(mesh, cams, "camera")
@@ -172,12 +174,12 @@ def test_render_normals_of_sphere():
     assert (cam[..., 2][fg] > -1e-3).all()
 
 
-def test_render_rgba_vertex_colours_and_background():
+def test_render_rgba_vertex_colours_and_background(device):
     verts = torch.tensor([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, 0.5, 0.0]])
     faces = torch.tensor([[0, 1, 2], [0, 2, 3]])
     mesh = Mesh(verts, faces, vertex_colors=torch.tensor([[1.0, 0, 0]]).expand(4, 3).contiguous())
-    cams = Cameras.from_orbit([0.0], [0.0], 2.0, 16, ortho_extent=1.0)
-    img = render_rgba(mesh, cams, background=(0.0, 0.0, 1.0), antialias=False)
+    cams = Cameras.from_orbit([0.0], [0.0], 2.0, 16, ortho_extent=1.0, device=device)
+    img = render_rgba(mesh.to(device), cams, background=(0.0, 0.0, 1.0), antialias=False).cpu()
     assert img.shape == (1, 16, 16, 4)
     assert torch.allclose(img[0, 8, 8], torch.tensor([1.0, 0, 0, 1]))
     assert torch.allclose(img[0, 0, 0], torch.tensor([0.0, 0, 1, 0]))
