@@ -14,7 +14,7 @@ from fancy123.state import Mesh
 
 def ortho_clip(xy: torch.Tensor) -> torch.Tensor:
     """(V, 2) NDC positions -> (1, V, 4) orthographic clip coordinates at z = 0."""
-    z = torch.zeros(xy.shape[0], 1, dtype=xy.dtype)
+    z = torch.zeros(xy.shape[0], 1, dtype=xy.dtype, device=xy.device)
     return torch.cat([xy, z, torch.ones_like(z)], -1)[None]
 
 

@@ -49,39 +49,40 @@ def test_mesh_partly_behind_the_camera_matches_ray_casting():
     assert np.allclose(depth.numpy()[fg], expect[fg], rtol=1e-4)
 
 
-def test_mesh_entirely_behind_the_camera_renders_empty():
+def test_mesh_entirely_behind_the_camera_renders_empty(device):
     verts, faces = ground_plane(z0=5.0, z1=9.0)
     verts[:, 1] = 0.0
-    cams = Cameras.from_orbit([0.0], [0.0], 4.0, 16, fov_y_deg=60.0)
-    img = render_rgba(Mesh(verts, faces), cams)
-    assert torch.equal(img[..., 3], torch.zeros(1, 16, 16))
+    cams = Cameras.from_orbit([0.0], [0.0], 4.0, 16, fov_y_deg=60.0, device=device)
+    img = render_rgba(Mesh(verts, faces).to(device), cams)
+    assert torch.equal(img[..., 3].cpu(), torch.zeros(1, 16, 16))
 
 
-def test_degenerate_triangles_never_give_nan():
+def test_degenerate_triangles_never_give_nan(device):
     verts = torch.tensor([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.0, 0.5, 0.0],
-                          [0.2, 0.2, 0.1], [0.2, 0.2, 0.1], [-0.3, 0.1, 0.2], [0.3, 0.1, 0.2]])
-    faces = torch.tensor([[0, 1, 2], [3, 4, 3], [3, 4, 5], [5, 6, 5], [0, 0, 0], [5, 6, 3]])
+                          [0.2, 0.2, 0.1], [0.2, 0.2, 0.1], [-0.3, 0.1, 0.2], [0.3, 0.1, 0.2]], device=device)
+    faces = torch.tensor([[0, 1, 2], [3, 4, 3], [3, 4, 5], [5, 6, 5], [0, 0, 0], [5, 6, 3]], device=device)
     for kind in ({"fov_y_deg": 40.0}, {"ortho_extent": 1.0}):
         # seen from the side, the non-degenerate triangles are edge-on too
-        cams = Cameras.from_orbit([0.0, 0.0, 90.0], [0.0, 90.0, 0.0], 3.0, 24, **kind)
+        cams = Cameras.from_orbit([0.0, 0.0, 90.0], [0.0, 90.0, 0.0], 3.0, 24, device=device, **kind)
         v = verts.clone().requires_grad_()
-        c = torch.rand(7, 3, requires_grad=True)
+        c = torch.rand(7, 3, device=device, requires_grad=True)
         img = render_rgba(Mesh(v, faces, vertex_colors=c), cams)
         (img ** 2).sum().backward()
         assert torch.isfinite(img).all() and torch.isfinite(v.grad).all() and torch.isfinite(c.grad).all()
         assert img[0, ..., 3].sum() > 10
 
 
-def test_empty_view_and_empty_mesh():
-    verts = torch.tensor([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.0, 0.5, 0.0]]) + torch.tensor([10.0, 0, 0])
-    faces = torch.tensor([[0, 1, 2]])
-    cams = Cameras.from_orbit([0.0, 0.0], [0.0, 30.0], 3.0, 16, fov_y_deg=40.0)
+def test_empty_view_and_empty_mesh(device):
+    verts = torch.tensor([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.0, 0.5, 0.0]], device=device)
+    verts = verts + torch.tensor([10.0, 0, 0], device=device)
+    faces = torch.tensor([[0, 1, 2]], device=device)
+    cams = Cameras.from_orbit([0.0, 0.0], [0.0, 30.0], 3.0, 16, fov_y_deg=40.0, device=device)
     v = verts.clone().requires_grad_()
     img = render_rgba(Mesh(v, faces), cams, background=(0.2, 0.3, 0.4))
-    assert torch.allclose(img[..., :3], torch.tensor([0.2, 0.3, 0.4]).expand(2, 16, 16, 3))
+    assert torch.allclose(img[..., :3], torch.tensor([0.2, 0.3, 0.4], device=device).expand(2, 16, 16, 3))
     img.sum().backward()
     assert v.grad is None or torch.equal(v.grad, torch.zeros_like(v))
-    rast = rasterize(cams.to_clip(verts), torch.zeros(0, 3, dtype=torch.int64), 16)
+    rast = rasterize(cams.to_clip(verts), torch.zeros(0, 3, dtype=torch.int64, device=device), 16)
     assert (rast.tri_id == -1).all() and rast.bary.shape == (2, 16, 16, 3)
 
 

@@ -16,6 +16,9 @@ import torch
 from numba import njit, prange
 
 from ..antialias import W_EPS
+from ..ops import corner_rows
+from ..reference.texture import texture
+from ..shading import UNTEXTURED_GREY
 from .antialias import crossing_arrays, crossing_bwd, crossing_fraction, crossing_fwd, pair_grads
 from .barycentrics import bary_bwd, pixel_chunks
 from .interpolate import interp_fg_bwd, interp_fg_fwd, interpolate_fg, scatter_chunks
@@ -231,9 +234,6 @@ class VertexColorRGBAFunction(torch.autograd.Function):
 def _shade_fg(mesh, rast, dtype) -> torch.Tensor:
     """Surface colour at the foreground pixels only (P, 3), as ``shading.shade_colors``:
     vertex colours, else the UV texture, else flat grey."""
-    from ..ops import corner_rows
-    from ..reference.texture import texture
-    from ..shading import UNTEXTURED_GREY
     if mesh.vertex_colors is not None:
         return interpolate_fg(*corner_rows(mesh.vertex_colors.to(dtype), rast, mesh.faces), rast.fg_bary)
     if mesh.uv is not None and mesh.texture is not None:

@@ -36,6 +36,7 @@ def sum_buffers(acc):
 
 @njit(parallel=True, cache=True)
 def interp_fg_fwd(table, vidx, bary):
+    """out (P, C) = sum_j bary[p, j] table[vidx[p, j]] for table (M, C), vidx (P, 3), bary (P, 3)."""
     c_dim = table.shape[1]
     out = np.empty((vidx.shape[0], c_dim), table.dtype)
     for p in prange(vidx.shape[0]):
@@ -48,6 +49,9 @@ def interp_fg_fwd(table, vidx, bary):
 
 @njit(parallel=True, cache=True)
 def interp_fg_bwd(g_out, table, vidx, bary, n_rows, n_chunks, want_table, want_bary):
+    """Gradients of :func:`interp_fg_fwd` for g_out (P, C): w.r.t. the table (n_rows, C) when
+    ``want_table`` (scattered by ``n_chunks`` chunks into private buffers, then summed) and
+    w.r.t. bary (P, 3) when ``want_bary`` (else empty arrays)."""
     c_dim = g_out.shape[1]
     p_total = vidx.shape[0]
     acc = np.zeros((n_chunks if want_table else 0, n_rows, c_dim), g_out.dtype)
