@@ -14,6 +14,7 @@ See :func:`run`; ``docs/api.md`` has more examples.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -42,7 +43,10 @@ def override_value(value: Any) -> str:
             return "inf" if value > 0 else "-inf"
         return repr(value)
     if isinstance(value, (str, Path)):
-        text = str(value).replace("\\", "\\\\").replace("'", "\\'")
+        # Hydra's quoted strings: backslashes are literal except in runs before a quote (or the
+        # closing quote), where they are doubled; a quote inside is escaped.
+        text = re.sub(r"(\\*)'", lambda m: m.group(1) * 2 + "\\'", str(value))
+        text = re.sub(r"(\\+)$", lambda m: m.group(1) * 2, text)
         return f"'{text}'"
     if isinstance(value, Mapping):
         return "{" + ",".join(f"{k}:{override_value(v)}" for k, v in value.items()) + "}"

@@ -77,6 +77,8 @@ def hydra_error_line(exc: BaseException) -> str:
         keys = sorted(str(k) for k in parent.keys() if section or k != "hydra")
         return f"{full_key}: unknown setting; {section or 'the config'} has {', '.join(keys)}"
     lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip() and not ln.strip().startswith("See https")]
+    if getattr(exc, "override", None):  # OverrideParseException: name the override it could not read
+        return f"cannot read the override {exc.override!r}: {lines[0] if lines else 'syntax error'}"
     if "Available options" in str(exc):  # a missing group option: name the available ones
         start = next(i for i, ln in enumerate(lines) if ln.startswith("Available options"))
         options = [ln for ln in lines[start + 1:] if not ln.startswith(("Config search path", "provider="))]

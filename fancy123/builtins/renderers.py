@@ -1,16 +1,17 @@
 """Built-in renderers: ``torch`` (CPU and CUDA) and ``nvdiffrast`` (CUDA, when installed)."""
 from dataclasses import dataclass
 
+from ..config import param
 from ..hookspecs import hookimpl
 
 
 @dataclass
 class TorchRendererConfig:
     """Differentiable rasteriser in torch with a numba triangle-id search (CPU; CUDA tensors work)
-    (``renderer=torch``). ``cpu_kernels``: the numba kernels for CPU tensors (false: the
-    plain-torch reference everywhere; same results, slower)."""
+    (``renderer=torch``)."""
 
-    cpu_kernels: bool = True
+    cpu_kernels: bool = param(True, "the numba kernels for CPU tensors (false: the plain-torch reference "
+                                    "everywhere; same results, slower)")
 
 
 @dataclass

@@ -79,3 +79,35 @@ def test_never_overwrites_an_input_mesh(tmp_path, image):
                f"input={image}", "enhancers=[]", "output.stages=false", "output.report=false")
     assert out.returncode != 0 and "refusing to overwrite" in out.stderr
     assert (run / "mesh.glb").read_bytes() == before
+
+
+SMALL = ["backbone.remesh_faces=2000", "backbone.view_res=64", "input_res=64", "progress=false"]
+
+
+@pytest.mark.parametrize("override,words", [
+    ("enhancers.appearance.iterations=-5", ["enhancers.appearance.iterations=-5: must be an integer >= 0"]),
+    ("enhancers.appearance.grid=abc", ["enhancers.appearance.grid=abc: must be an integer >= 2"]),
+    ("enhancers.appearance.lr=inf", ["enhancers.appearance.lr=inf: must be a finite number > 0"]),
+    ("enhancers.appearance.gird=3", ["enhancers.appearance.gird: unknown setting; enhancers.appearance has", "grid"]),
+    ("enhancers.appearance.grid=[1", ["enhancers.appearance.grid=[1"]),
+    ("device=tpu", ["device=tpu: must be one of auto, cpu, cuda, cuda:N"]),
+    ("output.report_res=0", ["output.report_res=0: must be an integer >= 16"]),
+    ("backbone.mv_warp_px=-1", ["backbone.mv_warp_px=-1: must be a finite number >= 0"]),
+])
+def test_bad_setting_is_one_line_and_stops_before_the_backbone(tmp_path, override, words):
+    out = _run(tmp_path, *SMALL, override)
+    assert out.returncode == 2, out.stderr
+    assert "Traceback" not in out.stderr + out.stdout
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fancy123: error: ") and all(w in lines[0] for w in words), lines
+    run = tmp_path / "run"
+    assert not (run / "stages" / "00_backbone.glb").exists() and not (run / "mesh.glb").exists()
+    assert not (run / "config.resolved.yaml").exists()
+
+
+def test_every_job_of_a_multirun_is_checked(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "fancy123.cli", "-m", f"hydra.sweep.dir={tmp_path / 'sweep'}",
+                          *SMALL, "enhancers=[unproject]", "enhancers.unproject.erode_px=-1,-2"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and "enhancers.unproject.erode_px=-1: must be an integer >= 0" in out.stderr
+    assert "Traceback" not in out.stderr and not list((tmp_path / "sweep").rglob("*.glb"))

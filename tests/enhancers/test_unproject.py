@@ -3,12 +3,11 @@ import numpy as np
 import pytest
 import torch
 import trimesh
-from omegaconf import OmegaConf
 
 from fancy123.backbones.defects import smooth_warp_fields, warp_images
 from fancy123.components import StageContext
 from fancy123.conventions import get_convention
-from fancy123.enhancers.unproject import unproject_enhancer
+from fancy123.enhancers.unproject import UnprojectConfig, unproject_enhancer
 from fancy123.io.mesh import load_gso_object
 from fancy123.metrics.image import psnr
 from fancy123.render import render_depth, render_rgba
@@ -172,13 +171,13 @@ def test_unproject_enhancer(scene):
     mesh, cams, images, _ = scene
     state = State(input_image=images[0], mesh=mesh.with_(vertex_colors=torch.zeros_like(mesh.vertices)),
                   convention="instantmesh", views=Views(images, cams))
-    out = unproject_enhancer(state, OmegaConf.create({"erode_px": ERODE}), StageContext())
+    out = unproject_enhancer(state, UnprojectConfig(erode_px=ERODE), StageContext())
     assert 0 <= out.artifacts["mv_disagreement"] < 0.05
     assert out.mesh.vertex_colors.shape == (mesh.num_vertices, 3)
     assert out.mesh.vertex_colors.mean() > 0.1  # the zeros were replaced
     bare = State(input_image=images[0], mesh=mesh, convention="instantmesh")
     with pytest.raises(InputError, match="needs multiview images"):
-        unproject_enhancer(bare, OmegaConf.create({}), StageContext())
+        unproject_enhancer(bare, None, StageContext())
 
 
 def test_alpha_test_erodes_the_mask(scene):
@@ -206,10 +205,10 @@ def test_unseen_vertices_keep_backbone_colours_or_propagate(scene):
     plan = UnprojectionPlan.build(mesh, cams, erode_px=ERODE)
     unseen = plan.coverage(images) == 0
     assert unseen.any() and (~unseen).any()
-    kept = unproject_enhancer(state, OmegaConf.create({"erode_px": ERODE, "keep_unseen": True}), StageContext())
+    kept = unproject_enhancer(state, UnprojectConfig(erode_px=ERODE, keep_unseen=True), StageContext())
     assert torch.allclose(kept.mesh.vertex_colors[unseen], base[unseen])
     state.mesh = mesh.with_(vertex_colors=base)
-    spread = unproject_enhancer(state, OmegaConf.create({"erode_px": ERODE, "keep_unseen": False}), StageContext())
+    spread = unproject_enhancer(state, UnprojectConfig(erode_px=ERODE, keep_unseen=False), StageContext())
     assert not torch.allclose(spread.mesh.vertex_colors[unseen], base[unseen])
     seen = ~unseen
     assert torch.allclose(kept.mesh.vertex_colors[seen], spread.mesh.vertex_colors[seen], atol=1e-5)
