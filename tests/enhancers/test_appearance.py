@@ -4,6 +4,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
+from fancy123.backbones.config import SimulatedBackboneConfig
 from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
 from fancy123.config import ConfigError, documented
@@ -17,7 +18,7 @@ FAST = AppearanceConfig(opt_res=96)
 
 
 def _sim(example_object, **over):
-    cfg = OmegaConf.create({"object": str(example_object), **LOW, **over})
+    cfg = SimulatedBackboneConfig(object=str(example_object), **{**LOW, **over})
     return simulated_backbone(cfg, StageContext(progress=False)).state
 
 

@@ -28,7 +28,8 @@ class AppearanceConfig:
     alpha_threshold: float = param(0.9608, "foreground if alpha > this (245/255, rounded up)", ge=0, le=1)
     min_cos: float = param(0.05, "views more grazing than this cosine give a vertex no colour", ge=0, lt=1)
     cos_power: float = param(2.0, "unprojection weight: cosine to the view raised to this power", ge=0)
-    depth_tol: float = param(0.01, "visibility: a vertex is in front if its depth <= the depth buffer * (1 + this)", ge=0)
+    depth_tol: float = param(0.01, "visibility: a vertex is in front if its depth <= the depth buffer "
+                                   "* (1 + this)", ge=0)
     # ours
     opt_res: int = param(160, "optimise at most at this view size; fields stay in full-res pixels "
                               "(0 = full size)", ge=0)

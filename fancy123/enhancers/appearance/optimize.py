@@ -49,7 +49,7 @@ def run(samples: Samples, cfg: AppearanceConfig, num_views: int,
     """``cfg.iterations`` Adam steps from zero fields. Returns the best fields (N, G, G, 2), the
     loss at every evaluation (iterations + 1 of them), the best one's index and its terms."""
     g = samples.grid
-    fields = torch.zeros(num_views, g, g, 2, dtype=samples.dtype, device=samples.to_norm.device, requires_grad=True)
+    fields = torch.zeros(num_views, g, g, 2, dtype=samples.dtype, device=samples.device, requires_grad=True)
     optim = torch.optim.Adam([fields], lr=float(cfg.lr))
     best = (math.inf, -1, fields.detach().clone(), {})
     history: list[float] = []

@@ -130,6 +130,9 @@ class Samples:
 
     grid: G; size: (h, w) optimisation resolution; full_size: (H, W) of the views; denom:
     N*h*w, the normaliser of image-wide means; num_vertices: V; dtype: that of the mesh.
+    Derived: sizes (K1, K2, K3); field_at_points, the :class:`FixedBilinear` of all points;
+    image_grid (N, 1, K1+K2+K3, 2), their normalised image positions; to_norm (2,), full-res
+    pixels to normalised units.
     """
 
     pairs: PairSamples
@@ -154,7 +157,11 @@ class Samples:
                                 pos_full[..., 1] * ((g - 1) / max(h - 1, 1))], -1)
         self.field_at_points = FixedBilinear(node_pos, g)
         self.image_grid = torch.stack([2 * pos[..., 0] / ow - 1, 2 * pos[..., 1] / oh - 1], -1)[:, None]
-        self.to_norm = torch.tensor([2.0 / w, 2.0 / h], dtype=self.dtype, device=pos.device)  # full-res px -> grid units
+        self.to_norm = torch.tensor([2.0 / w, 2.0 / h], dtype=self.dtype, device=pos.device)  # full-res px -> units
+
+    @property
+    def device(self) -> torch.device:
+        return self.image_grid.device
 
     def lookup(self, fields: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The source images warped by ``fields`` (N, G, G, 2) at the three point sets:
