@@ -5,9 +5,12 @@ picture is the top-level ``input``.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import torch
 
 from ..components import RunResult, StageContext
+from ..config import validate
 from ..conventions import get_convention
 from ..io.images import load_input_image, load_mv_views
 from ..io.mesh import load_mesh
@@ -22,7 +25,10 @@ def to_project_frame(mesh: Mesh, matrix) -> Mesh:
     return mesh.with_(vertices=mesh.vertices @ m.T, faces=faces)
 
 
-def mesh_backbone(cfg: MeshBackboneConfig, ctx: StageContext) -> RunResult:
+def mesh_backbone(cfg: MeshBackboneConfig | Mapping, ctx: StageContext) -> RunResult:
+    """The mesh and views the files hold, in the project frame. ``cfg``: the settings (a
+    mapping of some of them is checked and completed with the defaults)."""
+    cfg = cfg if isinstance(cfg, MeshBackboneConfig) else validate(cfg, MeshBackboneConfig, "backbone")
     if not cfg.mesh:
         raise InputError("backbone=mesh needs backbone.mesh=PATH (the mesh file to enhance)")
     conv = get_convention(cfg.convention)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,7 @@ import torch
 from .. import paths
 from ..cameras import Cameras
 from ..components import RunResult, StageContext
+from ..config import validate
 from ..conventions import Convention, get_convention
 from ..io.mesh import load_gso_object
 from ..render import render_normals, render_rgba
@@ -54,9 +56,10 @@ def input_frame_rotation(conv: Convention, elevation: float, azimuth: float) -> 
     return cam.world_to_cam[0, :3, :3].float()
 
 
-def simulated_backbone(cfg: SimulatedBackboneConfig | None, ctx: StageContext) -> RunResult:
-    """Build the simulated backbone's first state and its ground truth (``cfg`` None: the defaults)."""
-    cfg = cfg if cfg is not None else SimulatedBackboneConfig()
+def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: StageContext) -> RunResult:
+    """Build the simulated backbone's first state and its ground truth. ``cfg``: the settings
+    (a mapping of some of them is checked and completed with the defaults; None: the defaults)."""
+    cfg = cfg if isinstance(cfg, SimulatedBackboneConfig) else validate(cfg, SimulatedBackboneConfig, "backbone")
     conv = get_convention(cfg.convention)
     folder = Path(cfg.object) if cfg.object else paths.EXAMPLE_OBJECT
     if not folder.is_dir():

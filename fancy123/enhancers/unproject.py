@@ -13,10 +13,11 @@ until the enhancer runs (the registry imports the config class at start-up).
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ..config import param
+from ..config import param, validate
 from ..errors import InputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -42,12 +43,13 @@ class UnprojectConfig:
                                     "(false: propagate neighbours' colours, as the paper)")
 
 
-def unproject_enhancer(state: State, cfg: UnprojectConfig | None, ctx: StageContext) -> State:
-    """Colour ``state.mesh`` by unprojecting ``state.views`` (``cfg`` None: the defaults);
-    raises InputError without views."""
+def unproject_enhancer(state: State, cfg: UnprojectConfig | Mapping | None, ctx: StageContext) -> State:
+    """Colour ``state.mesh`` by unprojecting ``state.views``; raises InputError without views.
+    ``cfg``: the settings (a mapping of some of them is checked and completed with the defaults;
+    None: the defaults)."""
     from ..unprojection import UnprojectionPlan
 
-    cfg = cfg if cfg is not None else UnprojectConfig()
+    cfg = cfg if isinstance(cfg, UnprojectConfig) else validate(cfg, UnprojectConfig, "enhancers.unproject")
     if state.views is None or len(state.views) == 0:
         raise InputError("enhancer 'unproject' needs multiview images, but this backbone gave none "
                          f"(convention {state.convention!r}); drop it from enhancers=[...]")

@@ -5,8 +5,9 @@ import sys
 
 import torch
 import trimesh
-from omegaconf import OmegaConf
+import pytest
 
+from fancy123.backbones.config import MeshBackboneConfig
 from fancy123.backbones.mesh import mesh_backbone
 from fancy123.components import StageContext
 from fancy123.io import load_gso_object
@@ -18,10 +19,8 @@ EX = REPO_ROOT / "examples" / "instantmesh"
 
 
 def _cfg(**kw):
-    return OmegaConf.create({"name": "mesh", "mesh": str(EX / "meshes" / "lion.obj"),
-                             "views": str(EX / "images" / "lion.png"), "convention": "instantmesh",
-                             "frame": "convention", "input": str(EX / "input.png"), "input_res": 256,
-                             "input_background_removal": None, **kw})
+    return MeshBackboneConfig(**{"mesh": str(EX / "meshes" / "lion.obj"), "views": str(EX / "images" / "lion.png"),
+                                 "input": str(EX / "input.png"), "input_res": 256, **kw})
 
 
 def test_instantmesh_files_land_in_the_project_frame(example_object):
@@ -40,6 +39,7 @@ def test_instantmesh_files_land_in_the_project_frame(example_object):
     assert state.input_image.shape == (256, 256, 4)
 
 
+@pytest.mark.slow
 def test_cli_mesh_backbone_writes_glb_and_report(tmp_path):
     run = tmp_path / "run"
     out = subprocess.run([sys.executable, "-m", "fancy123.cli", "backbone=mesh",

@@ -30,6 +30,7 @@ def test_run_in_memory_returns_the_final_state_and_history():
     assert not (again.state.mesh.vertices == result.state.mesh.vertices).all()  # the seed reached the backbone
 
 
+@pytest.mark.slow
 def test_run_writes_what_the_cli_writes(tmp_path):
     api = fancy123.run(enhancers=["unproject"], out_dir=tmp_path / "api", output={"report": False}, **SMALL)
     assert api.run_dir == tmp_path / "api"

@@ -105,6 +105,7 @@ def test_bad_setting_is_one_line_and_stops_before_the_backbone(tmp_path, overrid
     assert not (run / "config.resolved.yaml").exists()
 
 
+@pytest.mark.slow
 def test_every_job_of_a_multirun_is_checked(tmp_path):
     out = subprocess.run([sys.executable, "-m", "fancy123.cli", "-m", f"hydra.sweep.dir={tmp_path / 'sweep'}",
                           *SMALL, "enhancers=[unproject]", "enhancers.unproject.erode_px=-1,-2"],

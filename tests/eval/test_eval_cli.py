@@ -11,6 +11,8 @@ import pytest
 
 from fancy123.paths import EXAMPLE_OBJECT
 
+pytestmark = pytest.mark.slow  # every test here runs fancy123-eval in a subprocess
+
 FAST = ["eval=fast", "eval.res=64", "eval.samples=5000", "input_res=128", "backbone.view_res=96",
         "backbone.remesh_faces=4000", "progress=false"]
 
@@ -73,3 +75,15 @@ def test_eval_needs_a_data_root(tmp_path):
     out = subprocess.run([sys.executable, "-m", "fancy123.eval.cli", "data.root=null", f"hydra.run.dir={tmp_path}"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode != 0 and "data.root" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize("override,message", [("eval.res=8", "eval.res=8: must be an integer >= 16"),
+                                              ("eval.metrics=[psnr,nope]", "eval.metrics: unknown metric 'nope'"),
+                                              ("enhancers.unproject.erode_px=-1", "enhancers.unproject.erode_px=-1")])
+def test_eval_bad_setting_is_one_line_before_any_object(tmp_path, data_root, override, message):
+    out = subprocess.run([sys.executable, "-m", "fancy123.eval.cli", f"data.root={data_root}",
+                          f"hydra.run.dir={tmp_path}", override], capture_output=True, text=True, timeout=120,
+                         env={k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"})
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith(f"fancy123-eval: error: {message}"), lines
+    assert not (tmp_path / "objects").exists()
