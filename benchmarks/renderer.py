@@ -45,8 +45,9 @@ from fancy123.backbones import defects
 from fancy123.cameras import Cameras
 from fancy123.conventions import get_convention
 from fancy123.io.mesh import load_gso_object
-from fancy123.render import _kernels, rasterize, render_rgba, texture
-from fancy123.render.reference import embree_triangle_ids, id_agreement, pixel_rays
+from fancy123.render import rasterize, render_rgba, texture
+from fancy123.render.cpu.raster import triangle_ids
+from fancy123.render.raycast import embree_triangle_ids, id_agreement, pixel_rays
 from fancy123.state import Mesh
 from ab import cpu_ticks, steal_pct  # benchmarks/ab.py (on the path: this script's folder)
 
@@ -206,7 +207,7 @@ def main() -> None:
     sub_ms = median_ms(lambda: fwd_bwd(sub50, mv, sub_target), args.repeats)
 
     def ids_only():
-        return _kernels.triangle_ids(cnp, fnp, h, w)
+        return triangle_ids(cnp, fnp, h, w)
 
     render_ms = median_ms(lambda: render_rgba(mesh, cams), args.repeats)
     target = fwd_bwd_target(mesh, cams)
