@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import os
 import sys
 from typing import Any, Callable
@@ -17,7 +16,6 @@ from typing import Any, Callable
 from .errors import InputError
 from .registry import PluginError
 
-log = logging.getLogger(__name__)
 USER_ERRORS = (InputError, PluginError, FileNotFoundError)
 
 
