@@ -181,3 +181,23 @@ def test_a_runtime_plugin_config_composes_and_validates():
             plan_run(_compose(["enhancers=[levels_demo]", "enhancers.levels_demo.levels=0"]))
     finally:
         pm.unregister(plugin)
+
+
+def test_a_component_without_config_class_gets_its_node():
+    from omegaconf import DictConfig
+
+    class Plugin:
+        @fancy123.hookimpl
+        def fancy123_register_enhancers(self, register):
+            register("untyped_demo", lambda state, cfg, ctx: state, "test")
+
+    pm = get_plugin_manager()
+    plugin = Plugin()
+    pm.register(plugin, name="untyped-plugin")
+    try:
+        cfg = _compose(["enhancers=[]", "+enhancers.untyped_demo.anything=abc"])
+        [(name, comp, settings)] = plan_run(cfg).enhancers
+        assert name == "untyped_demo" and comp.config is None
+        assert isinstance(settings, DictConfig) and settings.anything == "abc"  # passed on unchecked, as composed
+    finally:
+        pm.unregister(plugin)
