@@ -22,6 +22,8 @@ USER_ERRORS = (InputError, PluginError, FileNotFoundError)
 def plugins_command(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="fancy123 plugins", description="List every registered component.")
     parser.add_argument("--json", action="store_true", help="print a JSON list of objects")
+    parser.add_argument("--settings", action="store_true",
+                        help="also list each component's settings: key, default, accepted values, doc")
     args = parser.parse_args(argv)
     from .registry import build_registry
     try:
@@ -36,6 +38,10 @@ def plugins_command(argv: list[str]) -> int:
         wp = max(len(c.plugin) for c in comps)
         for c in comps:
             print(f"{c.name:<{wn}}  {c.kind:<8}  {c.plugin:<{wp}}  {c.source:<11}  {c.description}")
+            if args.settings and c.config is not None:
+                from .config import documented
+                for key, default, accepts, doc in documented(c.config):
+                    print(f"    {key} = {json.dumps(default)}  ({accepts})  {doc}")
     return 0
 
 

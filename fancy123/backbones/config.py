@@ -12,7 +12,7 @@ from ..config import param
 class MeshBackboneConfig:
     """A mesh and MV images produced elsewhere, read as that tool writes them (``backbone=mesh``)."""
 
-    mesh: str | None = param(None, "path of the mesh (OBJ/GLB/PLY)", required=True)
+    mesh: str = param("", "path of the mesh (OBJ/GLB/PLY)", required=True)
     views: str | None = param(None, "MV grid PNG, or a folder of per-view PNGs; null = none")
     convention: str = param("instantmesh", "whose layout and frame the files use (fancy123.conventions)")
     frame: str = param("convention", "convention: the mesh is in the backbone's own frame, as it writes it; "

@@ -89,3 +89,10 @@ def test_example_plugin_found_by_entry_point_and_filtered():
     rows = json.loads(_cli("plugins", "--json", env={"FANCY123_PLUGINS": "example"}).stdout)
     assert [r for r in rows if r["name"] == "example_sharpen"]
     reset_plugin_manager()
+
+
+def test_plugins_settings_lists_each_setting_with_its_range():
+    out = _cli("plugins", "--settings")
+    assert out.returncode == 0, out.stderr
+    assert "    grid = 20  (an integer >= 2)" in out.stdout  # appearance
+    assert '    frame = "convention"  (one of convention, project)' in out.stdout  # mesh backbone
