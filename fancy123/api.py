@@ -84,6 +84,7 @@ def compose(backbone: str | None = None, enhancers: Sequence[str] | None = None,
     from hydra import initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
+    from hydra.initialize import get_gh_backup, restore_gh_from_backup
     from omegaconf.errors import OmegaConfBaseException
 
     from .cli import check_component_overrides, hydra_error_line
@@ -92,13 +93,19 @@ def compose(backbone: str | None = None, enhancers: Sequence[str] | None = None,
     problem = check_component_overrides(overrides)
     if problem:
         raise ConfigError(problem)
-    if GlobalHydra.instance().is_initialized():  # e.g. a notebook that initialised Hydra itself
+    # A caller may have initialised Hydra itself (a notebook, a Hydra app): set its state
+    # aside for this composition and give it back afterwards.
+    outer = get_gh_backup() if GlobalHydra.instance().is_initialized() else None
+    if outer is not None:
         GlobalHydra.instance().clear()
     try:
         with initialize_config_module("fancy123.conf", version_base="1.3"):
             return hydra_compose(config_name, overrides=overrides)
     except (HydraException, OmegaConfBaseException) as exc:
         raise ConfigError(hydra_error_line(exc)) from None
+    finally:
+        if outer is not None:
+            restore_gh_from_backup(outer)
 
 
 def run(backbone: str | None = None, enhancers: Sequence[str] | None = None, out_dir: str | Path | None = None,

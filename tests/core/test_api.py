@@ -69,3 +69,17 @@ def test_values_reach_the_config_unchanged(value):
     cfg = compose(**{"+extra": value})
     assert cfg.extra == value if not isinstance(value, list) else list(cfg.extra) == value
     assert override_value(value)  # every value has a spelling in Hydra's override grammar
+
+
+def test_compose_leaves_a_callers_hydra_as_it_was():
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_module("fancy123.conf", version_base="1.3"):
+        assert compose(seed=3).seed == 3
+        assert GlobalHydra.instance().is_initialized()  # the caller's Hydra is still there
+        from hydra import compose as hydra_compose
+        assert hydra_compose("config").seed == 0
+    assert not GlobalHydra.instance().is_initialized()
+    assert compose(seed=4).seed == 4 and not GlobalHydra.instance().is_initialized()
