@@ -7,6 +7,7 @@ footer: |
     fancy123 backbone=mesh backbone.mesh=out.obj backbone.views=mv.png input=in.png enhancers=[appearance]
     fancy123 -m enhancers.appearance.grid=10,20,40        # a sweep
     fancy123 plugins                                      # every backbone, enhancer, renderer, metric
+    fancy123 plugins --settings                           # ... with every setting, its default and range
   Powered by Hydra (https://hydra.cc); `--cfg job` prints the composed config.
 template: |
   ${hydra.help.header}
