@@ -22,8 +22,8 @@ from typing import Any, Protocol
 import torch
 
 from .conf.run import OutputConfig
-from .state import Mesh, StageRecord, State
 from .render.protocol import Renderer  # noqa: F401  (the third protocol, beside Backbone and Enhancer)
+from .state import Mesh, StageRecord, State
 
 
 @dataclass
