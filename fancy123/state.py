@@ -161,6 +161,10 @@ class State:
         input_camera: the input image's camera if known (else the camera search finds it).
         history: one record per stage run so far (the backbone first).
         artifacts: named extra outputs of stages (images to save, per-stage diagnostics).
+        base_colors: (V, 3) the backbone's own vertex colours on the current mesh's vertices
+            (taken from ``mesh`` when the state is made, None if it has none). Stages that
+            keep unseen vertices' colours use these, so their result does not depend on which
+            stages ran before; a stage that changes the topology must carry them over.
 
     The ground truth never lives here: evaluation gets it from the backbone's output
     separately, so no enhancer can read it.
@@ -173,10 +177,22 @@ class State:
     input_camera: Cameras | None = None
     history: list[StageRecord] = field(default_factory=list)
     artifacts: dict[str, Any] = field(default_factory=dict)
+    base_colors: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        if self.base_colors is None and self.mesh.vertex_colors is not None:
+            self.base_colors = self.mesh.vertex_colors.detach().clone()
 
     @property
     def device(self) -> torch.device:
         return self.mesh.device
+
+    def colors_for_unseen(self) -> torch.Tensor | None:
+        """(V, 3) colours for vertices no view colours: :attr:`base_colors` when they fit the
+        current mesh, else the mesh's own colours (None if it has none)."""
+        if self.base_colors is not None and self.base_colors.shape[0] == self.mesh.num_vertices:
+            return self.base_colors.to(self.mesh.device)
+        return self.mesh.vertex_colors
 
     @property
     def stages_run(self) -> list[str]:
@@ -186,4 +202,5 @@ class State:
         """The same state with every tensor on ``device`` (history snapshots stay where they are)."""
         return replace(self, input_image=self.input_image.to(device), mesh=self.mesh.to(device),
                        views=None if self.views is None else self.views.to(device),
-                       input_camera=None if self.input_camera is None else self.input_camera.to(device))
+                       input_camera=None if self.input_camera is None else self.input_camera.to(device),
+                       base_colors=None if self.base_colors is None else self.base_colors.to(device))

@@ -39,7 +39,7 @@ class UnprojectConfig:
     # Deviation from the paper's P (which propagates neighbours' colours to vertices no view sees):
     # an LRM mesh already has colours there, a better guess than propagation (meshes without
     # colours still propagate). +0.3-0.5 dB 24-view PSNR on 4 GSO objects for both enhancers.
-    keep_unseen: bool = param(True, "vertices no view colours keep the backbone's colour "
+    keep_unseen: bool = param(True, "vertices no view colours keep the backbone's colour, whatever ran before "
                                     "(false: propagate neighbours' colours, as the paper)")
 
 
@@ -55,13 +55,14 @@ def unproject_enhancer(state: State, cfg: UnprojectConfig | Mapping | None, ctx:
                          f"(convention {state.convention!r}); drop it from enhancers=[...]")
     mesh = state.mesh
     views = state.views
-    keep = cfg.keep_unseen and mesh.vertex_colors is not None
+    base = state.colors_for_unseen()
+    keep = cfg.keep_unseen and base is not None
     plan = UnprojectionPlan.build(mesh, views.cameras.to(mesh.device), ctx.renderer,
                                   alpha_threshold=cfg.alpha_threshold, erode_px=cfg.erode_px, min_cos=cfg.min_cos,
                                   cos_power=cfg.cos_power, depth_tol=cfg.depth_tol,
                                   mode="overwrite" if keep else "blend")
     images = views.images.to(mesh.device)
-    colors = plan.colors(images, mesh.vertex_colors if keep else None).detach().clamp(0, 1)
+    colors = plan.colors(images, base if keep else None).detach().clamp(0, 1)
     disagreement = plan.disagreement(images)
     seen = float((plan.coverage(images) > 0).float().mean())
     log.info("unproject: %d vertices, %.1f%% seen by a view, mv_disagreement %.4f",

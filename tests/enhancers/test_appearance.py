@@ -56,6 +56,22 @@ def test_zero_warp_matches_direct_unprojection(example_object):
     assert abs(out.artifacts["mv_disagreement"] - direct.artifacts["mv_disagreement"]) < 5e-3
 
 
+def test_unseen_vertices_keep_the_backbone_colours_whatever_ran_before(warped_state):
+    ctx = StageContext(progress=False)
+    cfg = AppearanceConfig(opt_res=96, iterations=5)
+    alone = appearance_enhancer(_copy(warped_state), cfg, ctx)
+    after = _copy(warped_state)
+    # a stage before that repaints every vertex (here: propagated unprojection)
+    after = unproject_enhancer(after, {"keep_unseen": False}, ctx)
+    assert not torch.equal(after.mesh.vertex_colors, warped_state.mesh.vertex_colors)
+    after = appearance_enhancer(after, cfg, ctx)
+    assert torch.equal(alone.mesh.vertex_colors, after.mesh.vertex_colors)
+    # and unproject itself, after a stage that changed the colours
+    again = unproject_enhancer(_copy(warped_state), None, ctx)
+    twice = unproject_enhancer(unproject_enhancer(_copy(warped_state), {"keep_unseen": False}, ctx), None, ctx)
+    assert torch.equal(again.mesh.vertex_colors, twice.mesh.vertex_colors)
+
+
 def test_zero_iterations_is_direct_unprojection(warped_state):
     ctx = StageContext(progress=False)
     direct = unproject_enhancer(_copy(warped_state), None, ctx)

@@ -39,5 +39,5 @@ class AppearanceConfig:
     cpu_threads: int = param(1, "torch threads for the loop on CPU (small ops: 1 is faster than 2; "
                                 "0 = as is)", ge=0)
     save_views: bool = param(True, "write the warped views as <stage>_views.png")
-    keep_unseen: bool = param(True, "vertices no view colours keep the backbone's colour "
+    keep_unseen: bool = param(True, "vertices no view colours keep the backbone's colour, whatever ran before "
                                     "(false: propagate neighbours' colours, as the paper)")

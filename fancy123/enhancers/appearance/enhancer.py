@@ -29,9 +29,11 @@ log = logging.getLogger(__name__)
 
 
 def enhance_appearance(mesh: Mesh, views: Views, cfg: AppearanceConfig | None = None, renderer: Any = None,
-                       progress: bool = False) -> tuple[Mesh, AppearanceResult, float]:
+                       progress: bool = False, base_colors: torch.Tensor | None = None
+                       ) -> tuple[Mesh, AppearanceResult, float]:
     """Optimise the fields (:func:`optimize_fields`), then unproject the full-resolution warped
-    images onto ``mesh``.
+    images onto ``mesh``. With ``keep_unseen``, vertices no view colours get ``base_colors``
+    ((V, 3); default: the mesh's own colours).
 
     Returns (the mesh with new vertex colours, the optimisation result, ``mv_disagreement`` of
     the warped views). ``cfg`` None means the defaults (a mapping of settings is checked too)."""
@@ -47,11 +49,12 @@ def enhance_appearance(mesh: Mesh, views: Views, cfg: AppearanceConfig | None = 
         result = optimize_fields(mesh, views, cfg, renderer, progress=progress)
     finally:
         torch.set_num_threads(threads)
-    keep = cfg.keep_unseen and mesh.vertex_colors is not None
+    base = mesh.vertex_colors if base_colors is None else base_colors.to(mesh.device)
+    keep = cfg.keep_unseen and base is not None
     with torch.no_grad():
         plan = UnprojectionPlan.build(mesh, views.cameras, renderer,
                                       **{**plan_settings(cfg, cfg.erode_px), "mode": "overwrite" if keep else "blend"})
-        colors = plan.colors(result.warped, mesh.vertex_colors if keep else None).clamp(0, 1)
+        colors = plan.colors(result.warped, base if keep else None).clamp(0, 1)
         disagreement = plan.disagreement(result.warped)
     return mesh.with_(vertex_colors=colors), result, disagreement
 
@@ -79,7 +82,8 @@ def appearance_enhancer(state: State, cfg: Any, ctx: StageContext) -> State:
         raise InputError("enhancer 'appearance' needs multiview images, but this backbone gave none "
                          f"(convention {state.convention!r}); drop it from enhancers=[...] "
                          "(backbones without MV views get geometry and fidelity only)")
-    mesh, result, disagreement = enhance_appearance(state.mesh, state.views, cfg, ctx.renderer, ctx.progress)
+    mesh, result, disagreement = enhance_appearance(state.mesh, state.views, cfg, ctx.renderer, ctx.progress,
+                                                    base_colors=state.colors_for_unseen())
     mag = float(dense_field(result.fields, tuple(state.views.images.shape[1:3])).norm(dim=-1).square().mean().sqrt())
     log.info("appearance: %d views, grid %d, best iteration %d, loss %.3g -> %.3g, field RMS %.2f px, "
              "mv_disagreement %.4f", len(state.views), result.fields.shape[1], result.best_iteration,
