@@ -14,7 +14,7 @@ class EvalConfig:
     res: int = param(512, "render size of each protocol view (pixels)", ge=16)
     elevations: list[float] = param([0, 15, 30], "elevations of the protocol views (degrees)", ge=-90, le=90)
     num_azimuths: int = param(8, "views per elevation, evenly spaced, azimuth 0 = the input view", ge=1)
-    metrics: list[str] = param(["psnr", "ssim", "lpips", "cd", "fscore"],
+    metrics: list[str] = param(["psnr", "ssim", "lpips", "cd", "fscore", "normal_err"],
                                "registered metrics to compute (`fancy123 plugins`); fid and clip need their weights")
     samples: int = param(100000, "surface points for Chamfer distance / F-score", ge=100)
 

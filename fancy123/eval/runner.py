@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import logging
 import statistics
@@ -16,16 +15,23 @@ from PIL import Image
 from tqdm import tqdm
 
 from ..config import ConfigError, validate
+from ..conventions import get_convention
 from ..io.atomic import atomic_write
 from ..pipeline import plan_run, run_pipeline
 from ..registry import Registry, build_registry
 from ..state import InputError
+from . import cache
 from .config import DataConfig, EvalConfig
-from .protocol import Evaluator, composite_white, protocol_cameras
+from .protocol import Evaluator, on_white, protocol_cameras
 
 log = logging.getLogger(__name__)
 EVAL_SECTIONS = ("eval", "data")  # the top-level keys fancy123-eval adds to the run config
-SUMMARY_KEYS = ("psnr", "ssim", "lpips", "cd", "fscore", "input_iou", "input_psnr", "mv_disagreement")
+# column order of the outputs; any other numeric key (a plugin metric, a stage diagnostic) follows
+SUMMARY_KEYS = ("psnr", "ssim", "lpips", "lpips_vgg", "clip", "fid", "cd", "fscore", "normal_err",
+                "input_iou", "input_psnr", "mv_disagreement")
+NOT_AVERAGED = ("object", "stage", "seconds", "faces", "eval_seconds")
+METRIC_KINDS = ("image", "geometry", "normal", "dataset")
+FEATURES = "features.npz"  # per object: the dataset metrics' features, "<metric>/<stage>" and "<metric>/gt"
 GRID_VIEWS = (0, 11)  # (elevation 0, azimuth 0) and (elevation 15, azimuth 135) of the 24 views
 TILE = 128
 
@@ -45,14 +51,6 @@ def object_names(root: Path, names) -> list[str]:
     return found
 
 
-def config_hash(cfg: DictConfig, name: str) -> str:
-    """Hash of everything that affects one object's result (not data selection, not hydra)."""
-    c = OmegaConf.to_container(cfg, resolve=True)
-    for k in ("data", "hydra", "progress"):
-        c.pop(k, None)
-    return hashlib.sha1(json.dumps([c, name], sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
 def _tile(img: torch.Tensor) -> np.ndarray:
     t = torch.nn.functional.interpolate(img.permute(2, 0, 1)[None].float(), size=(TILE, TILE), mode="area")
     return (t[0].permute(1, 2, 0).clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)
@@ -68,14 +66,28 @@ def check_settings(cfg: DictConfig, registry: Registry) -> tuple[EvalConfig, Dat
     for m in protocol.metrics:
         if m not in known:
             raise ConfigError(f"eval.metrics: unknown metric {m!r}; registered: {', '.join(known)}")
+        kind = getattr(registry.get("metric", m).obj, "kind", "image")
+        if kind not in METRIC_KINDS:
+            raise ConfigError(f"eval.metrics: metric {m!r} has kind {kind!r}; a metric's kind must be one of "
+                              f"{', '.join(METRIC_KINDS)}")
     if not data.shard < data.num_shards:
         raise ConfigError(f"data.shard={data.shard}: must be < data.num_shards={data.num_shards}")
     return protocol, data
 
 
+def metrics_by_kind(names: list[str], registry: Registry) -> dict[str, dict]:
+    """``{kind: {name: metric}}`` for the metrics ``names`` (kind "image" when undeclared)."""
+    out: dict[str, dict] = {k: {} for k in METRIC_KINDS}
+    for m in names:
+        fn = registry.get("metric", m).obj
+        out[getattr(fn, "kind", "image")][m] = fn
+    return out
+
+
 def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
                     protocol: EvalConfig | None = None) -> list[dict]:
-    """Rows (one per stage) of metrics for one object; writes ``row.png`` for the grid.
+    """Rows (one per stage) of metrics for one object; writes ``row.png`` for the grid and,
+    with dataset metrics, their features (``features.npz``).
     ``protocol``: the checked ``eval`` settings (None: checked here)."""
     cfg = cfg.copy()
     OmegaConf.set_struct(cfg, False)
@@ -83,16 +95,10 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
     registry = build_registry()
     protocol = protocol or validate(cfg.get("eval"), EvalConfig, "eval")
     seed = int(cfg.get("seed", 0))
-    image_metrics = {}
-    geometry = False
-    for m in protocol.metrics:
-        comp = registry.get("metric", m)
-        if getattr(comp.obj, "kind", "image") == "geometry":
-            geometry = True
-        else:
-            image_metrics[m] = comp.obj
+    kinds = metrics_by_kind(protocol.metrics, registry)
     rows: list[dict] = []
     tiles: list[np.ndarray] = []
+    features: dict[str, np.ndarray] = {}
     holder: dict = {}
 
     def on_stage(record, state, result):
@@ -101,74 +107,138 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
         if "ev" not in holder:
             cams = protocol_cameras(state.convention, protocol.res, tuple(protocol.elevations),
                                     protocol.num_azimuths, device=state.device)
+            # a ground-truth backbone renders its input picture on the convention's background
+            # (render_rgba); eval_info["input_background"] may say otherwise (None: straight alpha)
+            background = result.eval_info.get("input_background", get_convention(state.convention).background)
             holder["ev"] = ev = Evaluator(result.ground_truth, cams, state.input_image,
-                                          result.eval_info.get("input_camera"), image_metrics, geometry,
-                                          samples=protocol.samples, seed=seed)
-            inp = state.input_image
-            tiles.append(_tile(composite_white(inp)))
-            tiles.extend(_tile(composite_white(ev.gt_renders[v])) for v in GRID_VIEWS)
+                                          result.eval_info.get("input_camera"), kinds["image"],
+                                          geometry_metrics=kinds["geometry"], normal_metrics=kinds["normal"],
+                                          dataset_metrics=kinds["dataset"], samples=protocol.samples, seed=seed,
+                                          input_background=background)
+            features.update({f"{m}/gt": f for m, f in ev.dataset_features(None).items()})
+            tiles.append(_tile(on_white(state.input_image, background)))
+            tiles.extend(_tile(ev.gt_images[v]) for v in GRID_VIEWS)
         t0 = time.perf_counter()
         scores, renders = holder["ev"].score(record.mesh)
-        tiles.extend(_tile(composite_white(renders[v])) for v in GRID_VIEWS)
+        features.update({f"{m}/{record.name}": f for m, f in holder["ev"].dataset_features(renders).items()})
+        tiles.extend(_tile(renders[v, ..., :3]) for v in GRID_VIEWS)
         row = {"object": name, "stage": record.name, **scores, **record.info,
                "seconds": record.seconds, "faces": record.mesh.num_faces, "eval_seconds": time.perf_counter() - t0}
         rows.append(row)
 
     run_pipeline(cfg, out_dir if cfg.output.stages else None, registry=registry, on_stage=on_stage,
                  extra_sections=EVAL_SECTIONS)
+    if features:
+        with atomic_write(out_dir / FEATURES) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, **features)
     with atomic_write(out_dir / "row.png") as tmp:
         Image.fromarray(np.concatenate(tiles, 1)).save(tmp, format="PNG")
     return rows
 
 
+def _cached_rows(obj_out: Path, key: str, parts: dict, needs_features: bool) -> list[dict] | None:
+    """The object's stored rows if they were computed under ``key`` (else None, logged why)."""
+    done = obj_out / "result.json"
+    if not done.exists():
+        return None
+    cached = json.loads(done.read_text())
+    if cached.get("key") != key:
+        log.info("%s: recomputing (changed: %s)", obj_out.name,
+                 ", ".join(cache.changed_parts(cached.get("key_parts"), parts)))
+        return None
+    if not (obj_out / "row.png").exists() or (needs_features and not (obj_out / FEATURES).exists()):
+        return None
+    return cached["rows"]
+
+
 def evaluate(cfg: DictConfig, run_dir: Path | str) -> dict:
-    """Evaluate every selected object (resuming finished ones whose config hash matches),
-    then write ``per_object.csv``, ``summary.json``, ``summary.md`` and ``grid.png``."""
+    """Evaluate every selected object (reusing finished ones whose cache key matches, see
+    :mod:`fancy123.eval.cache`), then write ``per_object.csv``, ``summary.json``,
+    ``summary.md`` and ``grid.png``."""
     run_dir = Path(run_dir)
-    protocol, data = check_settings(cfg, build_registry())
+    registry = build_registry()
+    protocol, data = check_settings(cfg, registry)
     if not data.root:
         raise InputError("set data.root=DIR (a folder of GSO-layout objects, e.g. shared/gso)")
     root = Path(data.root)
     names = object_names(root, data.names)[data.shard::data.num_shards]
+    metrics = {m: registry.get("metric", m).obj for m in protocol.metrics}
+    dataset = metrics_by_kind(protocol.metrics, registry)["dataset"]
+    shared = cache.run_parts(cfg, registry, metrics)  # missing weight files stop here, before any object
     all_rows: list[dict] = []
     for name in tqdm(names, desc="objects", unit="obj", disable=not cfg.progress):
         obj_out = run_dir / "objects" / name
-        done = obj_out / "result.json"
-        h = config_hash(cfg, name)
-        if done.exists():
-            cached = json.loads(done.read_text())
-            if cached.get("config_hash") == h and (obj_out / "row.png").exists():
-                all_rows.extend(cached["rows"])
-                continue
-        rows = evaluate_object(cfg, name, root / name, obj_out, protocol)
-        with atomic_write(done) as tmp:
-            tmp.write_text(json.dumps({"config_hash": h, "rows": rows}, indent=1))
+        parts = cache.key_parts(shared, name, root / name)
+        key = cache.cache_key(parts)
+        rows = _cached_rows(obj_out, key, parts, bool(dataset))
+        if rows is None:
+            rows = evaluate_object(cfg, name, root / name, obj_out, protocol)
+            with atomic_write(obj_out / "result.json") as tmp:
+                tmp.write_text(json.dumps({"key": key, "key_parts": parts, "rows": rows}, indent=1))
+            log.info("%s: %s", name, ", ".join(f"{r['stage']} psnr {r.get('psnr', float('nan')):.2f}" for r in rows))
         all_rows.extend(rows)
-        log.info("%s: %s", name, ", ".join(f"{r['stage']} psnr {r.get('psnr', float('nan')):.2f}" for r in rows))
-    summary = summarise(all_rows, len(names))
+    set_scores = dataset_scores(dataset, [run_dir / "objects" / n / FEATURES for n in names])
+    summary = summarise(all_rows, len(names), set_scores, metrics=protocol.metrics)
     write_outputs(run_dir, all_rows, summary, [run_dir / "objects" / n / "row.png" for n in names])
     return summary
 
 
-def summarise(rows: list[dict], n_objects: int) -> dict:
-    """``{"objects": N, "stages": {stage: {metric: mean, "seconds": median, "faces": mean}}}``."""
+def dataset_scores(metrics: dict, feature_files: list[Path]) -> dict[str, dict[str, float]]:
+    """``{stage: {metric: value}}`` of each dataset metric over the pooled features of all
+    objects: a stage's features against the ground truth's of the objects that have the stage."""
+    if not metrics:
+        return {}
+    pooled: dict[tuple[str, str], list] = {}
+    for path in feature_files:
+        with np.load(path) as f:
+            stored = {k: f[k] for k in f.files}
+        for key, feats in stored.items():
+            metric, stage = key.split("/", 1)
+            if metric in metrics and stage != "gt":
+                pooled.setdefault((metric, stage), []).append((feats, stored[f"{metric}/gt"]))
+    out: dict[str, dict[str, float]] = {}
+    for (metric, stage), pairs in pooled.items():
+        pred = np.concatenate([p for p, _ in pairs])
+        target = np.concatenate([t for _, t in pairs])
+        out.setdefault(stage, {})[metric] = float(metrics[metric].from_features(pred, target))
+    return out
+
+
+def _averaged_keys(rows: list[dict]) -> list[str]:
+    """Keys with numeric values, known metrics first (SUMMARY_KEYS order), then the rest sorted."""
+    found = {k for r in rows for k, v in r.items()
+             if k not in NOT_AVERAGED and isinstance(v, (int, float)) and not isinstance(v, bool)}
+    return [k for k in SUMMARY_KEYS if k in found] + sorted(found - set(SUMMARY_KEYS))
+
+
+def summarise(rows: list[dict], n_objects: int, dataset: dict[str, dict[str, float]] | None = None,
+              metrics: list[str] | None = None) -> dict:
+    """``{"objects": N, "stages": {stage: {key: mean, "seconds": median, "faces": mean}}}``:
+    the mean over objects of every numeric key of the rows (metrics and stage diagnostics;
+    non-finite values left out), plus ``dataset`` (``{stage: {metric: value}}``, statistics of
+    the whole set such as FID). ``metrics``: the evaluated metric names, recorded for the table."""
     stages: dict[str, dict] = {}
+    keys = _averaged_keys(rows)
     for stage in dict.fromkeys(r["stage"] for r in rows):
         rs = [r for r in rows if r["stage"] == stage]
         entry = {}
-        for k in SUMMARY_KEYS:
-            vals = [r[k] for r in rs if k in r and r[k] is not None and np.isfinite(r[k])]
+        for k in keys:
+            vals = [r[k] for r in rs if isinstance(r.get(k), (int, float)) and np.isfinite(r[k])]
             if vals:
                 entry[k] = float(np.mean(vals))
+        entry.update((dataset or {}).get(stage, {}))
         entry["seconds"] = float(statistics.median(r["seconds"] for r in rs))
         entry["faces"] = float(np.mean([r["faces"] for r in rs]))
         stages[stage] = entry
-    return {"objects": n_objects, "stages": stages}
+    out = {"objects": n_objects, "stages": stages}
+    if metrics is not None:
+        out["metrics"] = list(metrics)
+    return out
 
 
 def write_outputs(run_dir: Path, rows: list[dict], summary: dict, row_images: list[Path]) -> None:
     keys = ["object", "stage"] + [k for k in SUMMARY_KEYS if any(k in r for r in rows)] + ["seconds", "faces"]
-    extra = sorted({k for r in rows for k in r} - set(keys) - {"eval_seconds"})
+    extra = sorted({k for r in rows for k in r} - set(keys) - {"eval_seconds"})  # diagnostics, plugin metrics
     with atomic_write(run_dir / "per_object.csv") as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys + extra, extrasaction="ignore")
         w.writeheader()
@@ -207,7 +277,9 @@ def grid_image(row_images: list[Path], labels: list[str]) -> Image.Image | None:
 
 
 def summary_markdown(summary: dict) -> str:
-    cols = [k for k in SUMMARY_KEYS if any(k in s for s in summary["stages"].values())] + ["seconds", "faces"]
+    """The metrics of ``summary`` as a table (stage diagnostics stay in summary.json)."""
+    shown = list(SUMMARY_KEYS) + [m for m in summary.get("metrics", []) if m not in SUMMARY_KEYS]
+    cols = [k for k in shown if any(k in s for s in summary["stages"].values())] + ["seconds", "faces"]
     lines = [f"Objects: {summary['objects']}. Means over objects; seconds = median stage time.", "",
              "| stage | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for stage, s in summary["stages"].items():

@@ -22,6 +22,9 @@ converse, F = 2PR / (P + R) (0 when both are 0).
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
+
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
@@ -68,17 +71,43 @@ def _mesh_points(mesh: Mesh, n: int, rng: np.random.Generator) -> np.ndarray:
     return sample_surface(normalize_to_cube(v), f, n, rng)
 
 
+def geometry_digest(mesh: Mesh) -> str:
+    """Digest of a mesh's geometry: the bytes (with dtype and shape) of its vertices and faces.
+    Equal digests mean equal geometry; colours, UVs and texture are left out."""
+    h = hashlib.blake2b(digest_size=16)
+    for t in (mesh.vertices, mesh.faces):
+        a = np.ascontiguousarray(t.detach().cpu().numpy() if isinstance(t, torch.Tensor) else np.asarray(t))
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+# (pred digest, target digest, n, seed) -> (d_pt, d_tp): cd and fscore called one after the
+# other on one geometry share one sampling and search; a few entries bound the memory.
+_DISTANCES: OrderedDict = OrderedDict()
+_DISTANCES_KEPT = 4
+
+
 def nn_distances(pred: Mesh, target: Mesh, n: int = 100_000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Nearest-neighbour distances both ways after normalising and sampling (see module doc).
+    The last few results are kept, keyed by :func:`geometry_digest` of both meshes.
 
     Returns:
         d_pt: (n,) distance of each predicted point to the target points;
         d_tp: (n,) distance of each target point to the predicted points.
     """
+    key = (geometry_digest(pred), geometry_digest(target), int(n), int(seed))
+    if key in _DISTANCES:
+        _DISTANCES.move_to_end(key)
+        return _DISTANCES[key]
     p = _mesh_points(pred, n, np.random.default_rng([seed, 0]))
     t = _mesh_points(target, n, np.random.default_rng([seed, 1]))
     d_pt = cKDTree(t).query(p, k=1, workers=-1)[0]
     d_tp = cKDTree(p).query(t, k=1, workers=-1)[0]
+    d_pt.flags.writeable = d_tp.flags.writeable = False  # shared by later callers
+    _DISTANCES[key] = (d_pt, d_tp)
+    while len(_DISTANCES) > _DISTANCES_KEPT:
+        _DISTANCES.popitem(last=False)
     return d_pt, d_tp
 
 
@@ -114,5 +143,8 @@ def geometry_metrics(pred: Mesh, target: Mesh, threshold: float = 0.2, n: int = 
 
 chamfer_distance.kind = "geometry"
 fscore.kind = "geometry"
+# both take the protocol's ``n`` (eval.samples) and ``seed`` as keywords
+chamfer_distance.sampled = True
+fscore.sampled = True
 
 METRICS = {"cd": chamfer_distance, "fscore": fscore}

@@ -260,8 +260,16 @@ def lpips_vgg(pred: torch.Tensor, target: torch.Tensor) -> float:
     return lpips_metric(pred, target, "vgg")
 
 
+def weight_files(net: str = "alex") -> list[Path]:
+    """The file(s) the LPIPS-``net`` weights are read from (:func:`resolve_weights`)."""
+    src = resolve_weights(net)
+    return list(src) if isinstance(src, tuple) else [src]
+
+
 lpips_alex.kind = "image"
 lpips_vgg.kind = "image"
 lpips_metric.kind = "image"
+lpips_alex.weight_files = lambda: weight_files("alex")
+lpips_vgg.weight_files = lambda: weight_files("vgg")
 
 METRICS = {"lpips": lpips_alex, "lpips_vgg": lpips_vgg}

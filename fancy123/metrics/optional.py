@@ -193,7 +193,23 @@ def clip_similarity(pred: torch.Tensor, target: torch.Tensor, weights_path: str 
     return float((a * b).sum(-1).mean())
 
 
-fid.kind = "image"
+def fid_weight_files() -> list[Path]:
+    """The Inception file FID reads (FileNotFoundError, saying where to put it, when absent)."""
+    return [resolve_inception()]
+
+
+def clip_weight_files() -> list[Path]:
+    """The files of the CLIP model folder (FileNotFoundError when absent)."""
+    return sorted(p for p in resolve_clip().rglob("*") if p.is_file())
+
+
+# FID is a statistic of a whole image set: evaluation pools every view of every object per
+# stage (``features``) and fits the Gaussians once over the pool (``from_features``).
+fid.kind = "dataset"
+fid.features = inception_features
+fid.from_features = fid_from_features
+fid.weight_files = fid_weight_files
 clip_similarity.kind = "image"
+clip_similarity.weight_files = clip_weight_files
 
 METRICS = {"fid": fid, "clip": clip_similarity}

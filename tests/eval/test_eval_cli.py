@@ -45,11 +45,11 @@ def test_eval_end_to_end_and_resume(tmp_path, data_root, weights_dir):
     summary = json.loads((run / "summary.json").read_text())
     assert summary["objects"] == 2 and list(summary["stages"]) == ["backbone", "unproject"]
     for stage in summary["stages"].values():
-        for key in ("psnr", "ssim", "lpips", "cd", "fscore", "input_iou", "input_psnr", "seconds"):
+        for key in ("psnr", "ssim", "lpips", "cd", "fscore", "normal_err", "input_iou", "input_psnr", "seconds"):
             assert key in stage and math.isfinite(stage[key]), key
     assert "mv_disagreement" in summary["stages"]["unproject"]
     rows = list(csv.DictReader(open(run / "per_object.csv")))
-    assert len(rows) == 4 and {"object", "stage", "psnr", "seconds", "faces"} <= set(rows[0])
+    assert len(rows) == 4 and {"object", "stage", "psnr", "normal_err", "seconds", "faces"} <= set(rows[0])
     assert (run / "summary.md").read_text().count("|") > 10 and (run / "grid.png").exists()
     # Re-running with the same config reuses results; a changed config recomputes.
     stamp = {p: p.stat().st_mtime for p in run.glob("objects/*/result.json")}
