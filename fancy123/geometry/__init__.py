@@ -1,8 +1,8 @@
 """Geometry operators that know no enhancer: per-face Jacobians, the Poisson solve that turns
 Jacobians back into vertex positions (Neural Jacobian Fields / APAP, SPEC section 4), and the
 Laplacians of the smoothness term. CPU and CUDA through the same torch code."""
-from .jacobians import JacobianOperator, connected_components
+from .jacobians import JacobianOperator, SparseLinear, connected_components
 from .laplacian import laplacian_energy, uniform_laplacian
 from .poisson import PoissonSolver
 
-__all__ = ["JacobianOperator", "PoissonSolver", "connected_components", "laplacian_energy", "uniform_laplacian"]
+__all__ = ["JacobianOperator", "PoissonSolver", "SparseLinear", "connected_components", "laplacian_energy", "uniform_laplacian"]

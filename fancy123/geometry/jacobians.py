@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import warnings
+
 import igl
 import numpy as np
 import scipy.sparse as sp
@@ -27,13 +29,49 @@ def connected_components(faces: np.ndarray, num_vertices: int) -> np.ndarray:
     return labels.astype(np.int64)
 
 
-def _torch_sparse(m: sp.spmatrix, dtype: torch.dtype, device) -> torch.Tensor:
-    """A scipy sparse matrix as a coalesced torch sparse COO tensor (matmul with a dense tensor,
-    differentiable w.r.t. it, on CPU and CUDA)."""
-    c = m.tocoo()
-    idx = torch.from_numpy(np.stack([c.row, c.col]).astype(np.int64))
-    return torch.sparse_coo_tensor(idx, torch.from_numpy(c.data.astype(np.float64)), size=c.shape, check_invariants=False,
-                                   dtype=dtype, device=device).coalesce()
+class _SparseLinear(torch.autograd.Function):
+    """y = M x for a fixed sparse M; backward g -> M^T g with the precomputed transpose (torch's
+    own backward of a sparse matmul transposes M every call)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, mat: torch.Tensor, mat_t: torch.Tensor) -> torch.Tensor:
+        ctx.mat_t = mat_t
+        return mat @ x
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        return ctx.mat_t @ grad, None, None
+
+
+@dataclass
+class SparseLinear:
+    """A fixed sparse matrix (torch CSR, CPU or CUDA) and its transpose; ``op @ x`` is differentiable
+    w.r.t. the dense x (rows, C)."""
+
+    mat: torch.Tensor
+    mat_t: torch.Tensor
+
+    @classmethod
+    def from_scipy(cls, m: sp.spmatrix, dtype: torch.dtype = torch.float64, device=None) -> "SparseLinear":
+        return cls(_csr(m, dtype, device), _csr(m.T, dtype, device))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.mat.shape)
+
+    def __matmul__(self, x: torch.Tensor) -> torch.Tensor:
+        return _SparseLinear.apply(x.to(self.mat.dtype), self.mat, self.mat_t)
+
+
+def _csr(m: sp.spmatrix, dtype: torch.dtype, device) -> torch.Tensor:
+    c = sp.csr_matrix(m)
+    c.sort_indices()
+    with warnings.catch_warnings():  # "sparse CSR support is in beta": the matmul used here is stable
+        warnings.simplefilter("ignore", UserWarning)
+        return torch.sparse_csr_tensor(torch.from_numpy(c.indptr.astype(np.int64)),
+                                       torch.from_numpy(c.indices.astype(np.int64)),
+                                       torch.from_numpy(c.data.astype(np.float64)), size=c.shape, dtype=dtype,
+                                       device=device, check_invariants=False)
 
 
 @dataclass
@@ -42,15 +80,16 @@ class JacobianOperator:
 
     Attributes (V vertices, F faces):
         grad: scipy (3F, V) libigl ``grad`` (rows: all d/dx, then all d/dy, then all d/dz).
-        areas: (F,) float64 face areas (libigl ``doublearea`` / 2), floored at a tiny positive
-            value so degenerate faces weigh nothing but keep the system well posed.
-        grad_t: torch sparse (3F, V) of ``grad``; div_t: torch sparse (V, 3F) ``G^T A``.
+        areas: (F,) float64 numpy face areas (libigl ``doublearea`` / 2), floored at a tiny
+            positive value so degenerate faces weigh nothing but keep the system well posed.
+        grad_op: ``G`` (3F, V) and div_op: ``G^T A`` (V, 3F) as :class:`SparseLinear` (float64).
     """
 
     grad: sp.csr_matrix
     areas: np.ndarray
-    grad_t: torch.Tensor
-    div_t: torch.Tensor
+    grad_op: SparseLinear
+    div_op: SparseLinear
+    num_vertices: int
     num_faces: int
 
     @classmethod
@@ -62,18 +101,18 @@ class JacobianOperator:
         area = igl.doublearea(v, f).reshape(-1) / 2
         floor = max(float(area.mean()), 1e-30) * 1e-10
         area = np.maximum(area, floor)
-        weights = sp.diags(np.tile(area, 3))
         dev = vertices.device
-        return cls(grad, area, _torch_sparse(grad, dtype, dev), _torch_sparse(grad.T @ weights, dtype, dev),
-                   int(f.shape[0]))
+        div = (grad.T @ sp.diags(np.tile(area, 3))).tocsr()
+        return cls(grad, area, SparseLinear.from_scipy(grad, dtype, dev), SparseLinear.from_scipy(div, dtype, dev),
+                   int(v.shape[0]), int(f.shape[0]))
 
     def jacobians(self, vertices: torch.Tensor) -> torch.Tensor:
         """Per-face Jacobians (F, 3, 3) ``J[f, c, d] = dV_c/dx_d`` of positions (V, 3);
-        differentiable w.r.t. ``vertices``; in the operator's dtype."""
-        g = self.grad_t @ vertices.to(self.grad_t.dtype)  # (3F, 3): row d*F + f, column c
+        differentiable w.r.t. ``vertices``; float64."""
+        g = self.grad_op @ vertices  # (3F, 3): row d*F + f, column c
         return g.reshape(3, self.num_faces, 3).permute(1, 2, 0)
 
     def divergence(self, jacobians: torch.Tensor) -> torch.Tensor:
-        """The Poisson right-hand side ``G^T A J`` (V, 3) of Jacobians (F, 3, 3)."""
-        stacked = jacobians.to(self.div_t.dtype).permute(2, 0, 1).reshape(3 * self.num_faces, 3)
-        return self.div_t @ stacked
+        """The Poisson right-hand side ``G^T A J`` (V, 3) float64 of Jacobians (F, 3, 3); differentiable."""
+        stacked = jacobians.permute(2, 0, 1).reshape(3 * self.num_faces, 3)
+        return self.div_op @ stacked
