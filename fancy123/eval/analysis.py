@@ -114,7 +114,7 @@ def _no_worse(ours: dict[str, dict], other: dict[str, dict], names: list[str]) -
 
 def closure_analysis(oracle: StageRef, ghosting: StageRef, ours: StageRef) -> dict:
     """The closure report of three stages (see the module docstring); JSON-ready."""
-    from .runner import summarise
+    from .runner import SUMMARY_KEYS, summarise
 
     refs = dict(zip(ROLES, (oracle, ghosting, ours)))
     cache: dict[Path, list[dict]] = {}
@@ -132,9 +132,11 @@ def closure_analysis(oracle: StageRef, ghosting: StageRef, ours: StageRef) -> di
                                 "(the closures need a stage that unprojects MV images)")
 
     def means(rows: dict[str, dict]) -> dict:
-        """Stage means over ``names``, by the code that writes ``summary.json``."""
+        """Stage means of the metrics over ``names``, by the code that writes ``summary.json``
+        (stage diagnostics left out)."""
         stage = rows[names[0]]["stage"]
-        return summarise([rows[n] for n in names], len(names))["stages"][stage]
+        entry = summarise([rows[n] for n in names], len(names))["stages"][stage]
+        return {k: v for k, v in entry.items() if k in SUMMARY_KEYS or k in ("seconds", "faces")}
 
     # the initial mesh: stage `backbone` of the run under test, where it scored every object
     initial = [r for r in cache[ours.run] if r["stage"] == "backbone"]

@@ -84,11 +84,24 @@ def test_fid_runs_a_torchscript_extractor(tmp_path):
 
 def test_metric_registry():
     assert set(optional.METRICS) == {"fid", "clip"}
-    assert all(f.kind == "image" for f in optional.METRICS.values())
+    # FID is a statistic of the whole image set: per-object features, pooled by evaluation
+    assert optional.METRICS["fid"].kind == "dataset" and optional.METRICS["clip"].kind == "image"
+    assert optional.METRICS["fid"].features is optional.inception_features
+    assert optional.METRICS["fid"].from_features is optional.fid_from_features
 
 
 def test_package_registry_has_every_metric_with_a_kind():
     from fancy123 import metrics
     assert set(metrics.METRICS) == {"psnr", "ssim", "silhouette_iou", "lpips", "lpips_vgg", "cd", "fscore",
-                                    "fid", "clip"}
+                                    "normal_err", "fid", "clip"}
     assert {name: f.kind for name, f in metrics.METRICS.items() if f.kind == "geometry"}.keys() == {"cd", "fscore"}
+
+
+def test_registered_builtins_declare_the_kind_of_the_function_they_call():
+    from fancy123 import metrics
+    from fancy123.registry import build_registry
+    reg = build_registry()
+    for name in ("psnr", "ssim", "lpips", "cd", "fscore", "normal_err", "fid", "clip"):
+        comp = reg.get("metric", name)
+        assert comp.obj.kind == metrics.METRICS[name].kind, name
+    assert reg.get("metric", "cd").obj.sampled and not getattr(reg.get("metric", "psnr").obj, "sampled", False)
