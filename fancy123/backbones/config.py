@@ -22,12 +22,17 @@ class MeshBackboneConfig:
     input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
     input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
                                                  choices=["rembg"], follows="${input_background_removal}")
+    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
+                                               follows="${input_background_model}")
 
 
 @dataclass
 class SimulatedBackboneConfig:
     """A ground-truth scan with seeded, controlled backbone defects (SPEC section 5;
-    ``backbone=simulated``). Evaluation only: the ground truth is kept where only evaluation reads it."""
+    ``backbone=simulated``; each default and its reason: ``docs/simulated.md``). Every defect
+    draws from its own random stream (per seed, object and defect) and 0 turns it off.
+    Pixel amounts are pixels of an MV tile; spatial scales are fractions of the tile side.
+    Evaluation only: the ground truth is kept where only evaluation reads it."""
 
     object: str | None = param(None, "GSO-layout folder (model.obj + texture); null = the bundled example")
     convention: str = param("instantmesh", "whose MV cameras, background and frame to simulate")
@@ -35,9 +40,27 @@ class SimulatedBackboneConfig:
     input_azimuth: float = param(-30.0, "azimuth of the input camera (degrees, GT frame)")
     input_res: int = param(512, "input image size (pixels)", ge=16, follows="${input_res}")
     view_res: int | None = param(None, "MV tile size (pixels); null = the convention's", ge=16)
-    mv_warp_px: float = param(3.0, "RMS of each MV image's smooth random displacement, pixels of a tile", ge=0)
-    mv_warp_nodes: int = param(4, "lattice size of the random warp (lower = smoother)", ge=2)
+    # MV images
+    mv_warp_px: float = param(3.0, "RMS of each MV view's smooth misalignment (random Fourier modes, "
+                                   "0.5-2.5 cycles per tile), pixels", ge=0)
+    mv_warp_fine_px: float = param(1.0, "RMS of each MV view's fine misalignment (wavelength 1 / "
+                                        "mv_warp_fine_cycles of the tile), pixels", ge=0)
+    mv_warp_fine_cycles: float = param(16.0, "centre wave number of the fine misalignment, cycles per tile "
+                                             "side (band +-25%)", ge=1)
+    mv_color_jitter: float = param(0.03, "std of each view's colour gain, offset and white balance", ge=0, le=0.5)
+    mv_detail_noise: float = param(0.3, "RMS log-gain of each view's fine-detail contrast (smooth random field)",
+                                   ge=0, le=2)
+    # MV normal maps (their view's misalignment, plus the following)
+    normal_residual_px: float = param(1.0, "RMS of each normal map's own smooth misalignment, pixels", ge=0)
+    normal_noise_deg: float = param(5.0, "RMS angle of each normal map's smooth angular noise, degrees", ge=0, le=45)
+    normal_noise_scale: float = param(0.05, "correlation length of the normal noise, fraction of the tile side",
+                                      gt=0, le=1)
+    # initial mesh
     remesh_faces: int = param(50000, "target face count of the re-meshed initial mesh", ge=100)
-    distort: float = param(0.08, "relative low-frequency shape distortion; 0 = none", ge=0, lt=0.5)
+    geometry_smooth: float = param(0.02, "loss of relief: surface low-pass std, world units (radius 1); "
+                                         "volume kept; 0 = none", ge=0, le=0.5)
+    flatten: float = param(0.1, "depth compression along the input view axis; 0 = none", ge=0, lt=1)
+    distort: float = param(0.3, "relative low-frequency shape distortion (squeeze + bulge); 0 = none",
+                           ge=0, lt=0.5)
     blur: float = param(0.02, "colour low-pass std along the surface, world units (radius 1); 0 = sharp", ge=0)
     seed: int = param(0, "seed of the simulated defects", ge=0, follows="${seed}")

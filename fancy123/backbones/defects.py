@@ -1,14 +1,17 @@
-"""Seeded simulations of the three defects of single-image-to-3D backbones (SPEC section 5).
+"""Seeded simulations of a backbone's initial mesh (SPEC section 5); the MV-image defects are
+in :mod:`.view_defects`.
 
-* :func:`smooth_warp_fields` / :func:`warp_images`: MV misalignment, a smooth random
-  displacement per view;
-* :func:`winding_number_remesh` + :func:`distort_vertices`: a new triangulation of the true
-  surface, smoothly squeezed and bulged;
+* :func:`defect_rng`: one independent random stream per named defect and object;
+* :func:`winding_number_remesh`: a new, closed triangulation of the true surface;
+* :func:`smooth_geometry`: loss of fine relief (volume kept);
+* :func:`flatten_depth`: depth compressed along the input view axis;
+* :func:`distort_vertices`: a smooth squeeze and bulge;
 * :func:`transfer_colors` + :func:`blur_colors`: vertex colours from the true texture,
   low-pass filtered over the mesh (LRM blur).
 """
 from __future__ import annotations
 
+import hashlib
 import math
 
 import igl
@@ -24,36 +27,19 @@ from ..state import Mesh
 MC_FACES_PER_AREA = 2.6
 
 
-# -- MV misalignment -------------------------------------------------------------------------
+# -- seeding -----------------------------------------------------------------------------------
 
-def smooth_warp_fields(n: int, res: tuple[int, int], rms_px: float, nodes: int = 4,
-                       generator: torch.Generator | None = None) -> torch.Tensor:
-    """N independent smooth displacement fields in pixels, (N, H, W, 2) float32 as (dx, dy).
-
-    Gaussian random offsets on a ``nodes`` x ``nodes`` lattice, bicubically upsampled
-    (align_corners=True), then scaled so each field's RMS length over the tile is exactly
-    ``rms_px`` (0 gives zeros)."""
-    h, w = res
-    if rms_px <= 0:
-        return torch.zeros(n, h, w, 2)
-    coarse = torch.randn(n, 2, nodes, nodes, generator=generator)
-    dense = F.interpolate(coarse, size=(h, w), mode="bicubic", align_corners=True).permute(0, 2, 3, 1)
-    rms = dense.square().sum(-1).mean((1, 2)).sqrt().clamp_min(1e-12)
-    return dense * (rms_px / rms)[:, None, None, None]
+def _key(text: str) -> int:
+    """A stable 64-bit integer of a string (Python's ``hash`` is salted per process)."""
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")
 
 
-def warp_images(images: torch.Tensor, disp: torch.Tensor) -> torch.Tensor:
-    """``I'(p) = I(p + d(p))`` by bilinear ``grid_sample`` with border padding.
-
-    images: (N, H, W, C); disp: (N, H, W, 2) pixels (dx = columns, dy = rows). Returns (N, H, W, C)."""
-    n, h, w, _ = images.shape
-    ys, xs = torch.meshgrid(torch.arange(h, dtype=images.dtype, device=images.device) + 0.5,
-                            torch.arange(w, dtype=images.dtype, device=images.device) + 0.5, indexing="ij")
-    d = disp.to(images)
-    grid = torch.stack([2 * (xs + d[..., 0]) / w - 1, 2 * (ys + d[..., 1]) / h - 1], -1)
-    out = F.grid_sample(images.permute(0, 3, 1, 2), grid, mode="bilinear", padding_mode="border",
-                        align_corners=False)
-    return out.permute(0, 2, 3, 1)
+def defect_rng(seed: int, object_name: str, defect: str) -> np.random.Generator:
+    """The random stream of one named defect of one object: ``numpy`` PCG64 seeded by
+    ``SeedSequence([seed, key(object_name), key(defect)])``. Streams of different defects
+    are independent, so switching one defect off or resizing it draws nothing different
+    for any other."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), _key(object_name), _key(defect)]))
 
 
 # -- re-meshing and distortion ----------------------------------------------------------------
@@ -118,8 +104,7 @@ def winding_number_remesh(vertices: np.ndarray, faces: np.ndarray, target_faces:
     return mv, mf, n
 
 
-def distort_vertices(vertices: torch.Tensor, amount: float, generator: torch.Generator | None = None
-                     ) -> torch.Tensor:
+def distort_vertices(vertices: torch.Tensor, amount: float, rng: np.random.Generator) -> torch.Tensor:
     """A smooth, seeded, relative deformation of an object of bounding radius ~1.
 
     ``x`` (across the input view) is squeezed by the factor ``1 - amount``; then a bulge
@@ -131,12 +116,75 @@ def distort_vertices(vertices: torch.Tensor, amount: float, generator: torch.Gen
         return vertices
     out = vertices.clone()
     out[:, 0] = out[:, 0] * (1 - amount)
-    u = F.normalize(torch.randn(3, generator=generator), dim=0).to(vertices)
+    u = rng.standard_normal(3)
+    u = torch.from_numpy(u / max(float(np.linalg.norm(u)), 1e-12)).to(vertices)
     radius = vertices.norm(dim=-1).max().clamp_min(1e-12)
     p = vertices / radius
     bump = torch.exp(-((p - 0.8 * u) ** 2).sum(-1) / (2 * 0.5 ** 2))
     out = out + amount * radius * bump[:, None] * F.normalize(p, dim=-1, eps=1e-12)
     return out
+
+
+def flatten_depth(vertices: torch.Tensor, amount: float, view_dir: torch.Tensor) -> torch.Tensor:
+    """Depth compressed along the input view axis, as LRMs guess too little depth from one
+    picture: the component along ``view_dir`` (from the object toward the input camera) is
+    scaled by ``1 - amount`` about the centre of its range. 0 returns the input.
+
+    vertices: (V, 3) float; view_dir: (3,). Returns (V, 3)."""
+    if amount == 0:
+        return vertices
+    a = F.normalize(view_dir.to(vertices), dim=0)
+    depth = vertices @ a
+    centre = 0.5 * (depth.min() + depth.max())
+    return vertices - amount * (depth - centre)[:, None] * a
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Enclosed volume of a closed, outward-oriented triangle mesh (sum of signed tetrahedra)."""
+    t = vertices[faces]
+    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+
+
+# implicit steps of geometry smoothing (more = closer to a Gaussian; one factorisation)
+SMOOTH_STEPS = 3
+
+
+def smooth_geometry(vertices: torch.Tensor, faces: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Loss of fine relief: vertex positions low-passed over the mesh, volume kept.
+
+    Implicit (backward Euler) diffusion with the umbrella Laplacian, in ``SMOOTH_STEPS``
+    steps that together approximate a Gaussian of std ``sigma`` along the surface (world
+    units; objects have bounding radius 1), using the same step-to-sigma relation as
+    :func:`blur_colors` (``sum of steps = 2 sigma^2 / mean(edge^2)``). Each step solves
+    ``(D + s (D - A)) x' = D x`` (SPD; degree matrix D, adjacency A) with one sparse LU
+    factorisation (scipy SuperLU). Diffusion shrinks curved parts, so the result is scaled
+    about its centroid back to the original enclosed volume. 0 returns the input.
+
+    vertices: (V, 3) float; faces: (F, 3) int64 of a closed mesh. Returns (V, 3)."""
+    if sigma <= 0:
+        return vertices
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    from ..unprojection import mesh_graph
+
+    v0 = vertices.detach().cpu().double().numpy()
+    f = faces.cpu().numpy()
+    graph = mesh_graph(faces, v0.shape[0]).astype(np.float64)
+    deg = np.asarray(graph.sum(1)).ravel().clip(1, None)
+    e = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    edge2 = float(np.square(v0[e[:, 0]] - v0[e[:, 1]]).sum(-1).mean())
+    step = 2 * sigma ** 2 / max(edge2, 1e-20) / SMOOTH_STEPS
+    d = sp.diags(deg)
+    lu = splu(((1 + step) * d - step * graph).tocsc())
+    x = v0
+    for _ in range(SMOOTH_STEPS):
+        x = lu.solve(deg[:, None] * x)
+    before, after = signed_volume(v0, f), signed_volume(x, f)
+    if before > 0 and after > 0:
+        centre = x.mean(0)
+        x = centre + (x - centre) * (before / after) ** (1 / 3)
+    return torch.from_numpy(x).to(vertices)
 
 
 # -- colours ------------------------------------------------------------------------------------

@@ -1,21 +1,33 @@
 """The ``simulated`` backbone: a real scanned object with a backbone's defects simulated.
 
 No backbone weights exist here, so evaluation uses ground-truth (GT) scans and simulates,
-seeded, the three faults the paper names (SPEC section 5; simulators in :mod:`.defects`):
+seeded, what single-image-to-3D backbones get wrong (SPEC section 5; every default and why:
+``docs/simulated.md``). Each named defect draws from its own random stream
+(:func:`.defects.defect_rng`: seed, object name, defect name) and 0 turns it off:
 
-1. MV images: GT renders at the convention's MV cameras (on its background colour, alpha
-   kept), each warped by its own smooth random displacement field of RMS ``mv_warp_px``
-   pixels; GT world-space normal maps warped by the same field.
-2. Mesh: the GT re-meshed (winding number + marching cubes, about ``remesh_faces`` faces)
-   and smoothly distorted by ``distort`` (squeezed across the input view, bulged).
-3. Colours: the GT texture at the closest GT surface point of each new vertex (taken before
-   the distortion), low-pass filtered over the mesh by ``blur``.
+1. MV images (:mod:`.view_defects`): GT renders at the convention's MV cameras, then per view
+   a detail-contrast perturbation (``mv_detail_noise``) and a colour gain / offset / white
+   balance (``mv_color_jitter``) of the object, composited on the convention's background,
+   misaligned by a smooth (``mv_warp_px``) plus a fine (``mv_warp_fine_px``) random field,
+   rounded to 8 bits, and given alpha from the background exactly as the ``mesh`` backbone
+   reads a saved grid (:func:`fancy123.io.images.alpha_from_background`).
+2. MV normal maps: GT world-space normals warped by their view's field composed with a
+   residual field of their own (``normal_residual_px``), then tilted by smooth angular noise
+   (``normal_noise_deg``).
+3. Mesh (:mod:`.defects`): the GT re-meshed (winding number + marching cubes, about
+   ``remesh_faces`` faces), its relief smoothed away with the volume kept
+   (``geometry_smooth``), its depth along the input view compressed (``flatten``) and
+   smoothly squeezed and bulged (``distort``).
+4. Colours: the GT texture at the closest GT surface point of each re-meshed vertex (before
+   any shape defect), low-pass filtered over the mesh by ``blur``.
 
 The input image is a clean antialiased GT render. Everything is in the backbone's
 input-relative frame: the GT is rotated about Y so the input camera sits at azimuth 0 (and,
 for conventions with relative elevation, tilted so it sits at elevation 0); the returned
 ground truth is in that frame too. ``state.input_camera`` is None (a real backbone does not
-know the input elevation); the true one is ``eval_info["input_camera"]``.
+know the input elevation). The truth behind every defect (the input camera, the warp fields,
+the clean views and normals, the mesh before its shape defects) is in ``eval_info``, which
+only evaluation reads.
 
 Settings: :class:`fancy123.backbones.config.SimulatedBackboneConfig` (``backbone.<key>``).
 """
@@ -27,20 +39,24 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
 import torch
+import torch.nn.functional as F
 
 from .. import paths
 from ..cameras import Cameras
 from ..components import RunResult, StageContext
 from ..config import validate
 from ..conventions import Convention, get_convention
+from ..io.images import alpha_from_background
 from ..io.mesh import load_gso_object
 from ..render import render_normals, render_rgba
 from ..state import InputError, Mesh, State, Views
-from . import defects
+from . import defects, view_defects
 from .config import SimulatedBackboneConfig
 
 log = logging.getLogger(__name__)
+
 
 def input_frame_rotation(conv: Convention, elevation: float, azimuth: float) -> torch.Tensor:
     """(3, 3) rotation taking the GT frame to the backbone's input-relative frame.
@@ -63,8 +79,7 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
     folder = Path(cfg.object) if cfg.object else paths.EXAMPLE_OBJECT
     if not folder.is_dir():
         raise InputError(f"backbone.object: {folder} is not a folder (expected GSO layout: model.obj + texture)")
-    renderer = ctx.renderer
-    gen = torch.Generator().manual_seed(cfg.seed)
+    rng = {name: defects.defect_rng(cfg.seed, folder.name, name) for name in DEFECT_STREAMS}
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
 
@@ -78,20 +93,13 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
     mv_cameras = conv.mv_cameras(view_res)
     timings["load"] = time.perf_counter() - t0
 
-    # clean input image; MV images and normals warped by one field per view
     t = time.perf_counter()
     with torch.no_grad():
-        input_image = render_rgba(gt, input_camera, background=conv.background, renderer=renderer)[0]
-        mv = render_rgba(gt, mv_cameras, background=conv.background, renderer=renderer)
-        normals = render_normals(gt, mv_cameras, space="world", renderer=renderer)
-        disp = defects.smooth_warp_fields(len(mv_cameras), (view_res, view_res), cfg.mv_warp_px,
-                                          cfg.mv_warp_nodes, gen)
-        if cfg.mv_warp_px > 0:
-            mv = defects.warp_images(mv, disp).clamp(0, 1)
-            normals = torch.nn.functional.normalize(defects.warp_images(normals, disp), dim=-1, eps=1e-12)
-    timings["render"] = time.perf_counter() - t
+        input_image = render_rgba(gt, input_camera, background=conv.background, renderer=ctx.renderer)[0]
+        views, normals, truth = _simulated_views(gt, mv_cameras, conv, cfg, rng, ctx.renderer)
+    timings["views"] = time.perf_counter() - t
 
-    # initial mesh: new triangulation, colours from the GT (blurred), then distortion
+    # initial mesh: new triangulation, colours from the GT (blurred), then the shape defects
     t = time.perf_counter()
     verts, faces, grid_n = defects.winding_number_remesh(gt.vertices.numpy(), gt.faces.numpy(),
                                                          cfg.remesh_faces)
@@ -101,24 +109,78 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
     faces_t = torch.from_numpy(faces)
     colors = defects.transfer_colors(gt, verts)
     colors = defects.blur_colors(colors, verts_t, faces_t, cfg.blur).clamp(0, 1)
-    distorted = defects.distort_vertices(verts_t, cfg.distort, gen)
-    mesh = Mesh(distorted.contiguous(), faces_t, colors)
-    timings["colors_distort"] = time.perf_counter() - t
+    shaped = defects.smooth_geometry(verts_t, faces_t, cfg.geometry_smooth)
+    shaped = defects.flatten_depth(shaped, cfg.flatten, input_camera.centers[0])
+    shaped = defects.distort_vertices(shaped, cfg.distort, rng["distort"])
+    mesh = Mesh(shaped.float().contiguous(), faces_t, colors)
+    timings["mesh_defects"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     log.info("simulated backbone: %s, %d faces (grid %d^3), timings %s", folder.name, mesh.num_faces, grid_n,
              {k: round(v, 2) for k, v in timings.items()})
 
     dev = ctx.device
     state = State(input_image=input_image.to(dev), mesh=mesh.to(dev), convention=conv.name,
-                  views=Views(mv.to(dev), mv_cameras.to(dev), normals.to(dev)), input_camera=None)
+                  views=Views(views.to(dev), mv_cameras.to(dev), normals.to(dev)), input_camera=None)
     eval_info = {
         "input_camera": input_camera.to(dev),
         "object": str(folder),
         "frame_rotation": rot,
-        "mv_warp_fields": disp,
+        **truth,
         "undistorted_vertices": verts_t,
         "remesh_grid": grid_n,
         "params": dataclasses.asdict(cfg),
         "timings": timings,
     }
     return RunResult(state=state, ground_truth=gt.to(dev), eval_info=eval_info)
+
+
+# one random stream each (defects.defect_rng); a defect's stream is never shared
+DEFECT_STREAMS = ("mv_warp", "mv_warp_fine", "mv_color_jitter", "mv_detail_noise", "normal_residual",
+                  "normal_noise", "distort")
+
+
+def _simulated_views(gt: Mesh, cameras: Cameras, conv: Convention, cfg: SimulatedBackboneConfig,
+                     rng: dict[str, np.random.Generator], renderer) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """The MV images (N, H, W, 4) and normal maps (N, H, W, 3) a backbone would hand over, and
+    the truth behind their defects (for ``eval_info``)."""
+    n = len(cameras)
+    res = tuple(cameras.resolution)
+    bg = torch.tensor(conv.background, dtype=torch.float32)
+    clean = render_rgba(gt, cameras, background=(0.0, 0.0, 0.0), renderer=renderer)  # premultiplied
+    premul, cover = clean[..., :3], clean[..., 3:]
+    true_normals = render_normals(gt, cameras, space="world", renderer=renderer)
+
+    # what the diffusion model paints: its own fine detail and colour balance per view
+    premul = view_defects.perturb_detail(rng["mv_detail_noise"], premul, cover, cfg.mv_detail_noise)
+    premul = view_defects.color_jitter(rng["mv_color_jitter"], premul, cover, cfg.mv_color_jitter)
+    rgb = premul + (1 - cover) * bg
+
+    # where it paints it: a smooth and a fine misalignment, one field per view
+    smooth = view_defects.warp_fields(rng["mv_warp"], n, res, cfg.mv_warp_px, view_defects.SMOOTH_CYCLES)
+    fine = view_defects.warp_fields(rng["mv_warp_fine"], n, res, cfg.mv_warp_fine_px,
+                                    view_defects.fine_cycles(cfg.mv_warp_fine_cycles))
+    warp = smooth + fine
+    if cfg.mv_warp_px > 0 or cfg.mv_warp_fine_px > 0:
+        rgb = view_defects.warp_images(rgb, warp)
+    # the grid as saved (8 bits), its alpha as the mesh backbone reads it from a saved grid
+    rgb = view_defects.quantize_8bit(rgb)
+    images = torch.cat([rgb, alpha_from_background(rgb, conv.background)[..., None]], -1)
+
+    # normal maps predicted from those views: their misalignment only roughly, and noisy
+    residual = view_defects.warp_fields(rng["normal_residual"], n, res, cfg.normal_residual_px,
+                                        view_defects.SMOOTH_CYCLES)
+    normal_warp = view_defects.compose_warps(warp, residual)
+    normals = true_normals
+    if bool(normal_warp.ne(0).any()):
+        normals = F.normalize(view_defects.warp_images(normals, normal_warp), dim=-1, eps=1e-12)
+    normals = view_defects.perturb_normals(rng["normal_noise"], normals, cfg.normal_noise_deg,
+                                           cfg.normal_noise_scale)
+    truth = {
+        "mv_warp_fields": warp,  # view k's pixel p shows the clean render at p + warp[k, p]
+        "mv_warp_smooth": smooth,
+        "mv_warp_fine": fine,
+        "normal_warp_fields": normal_warp,  # the same for the normal maps
+        "mv_clean_images": torch.cat([clean[..., :3] + (1 - cover) * bg, cover], -1),  # GT on bg, coverage
+        "mv_true_normals": true_normals,
+    }
+    return images, normals, truth

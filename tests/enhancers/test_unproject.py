@@ -4,7 +4,7 @@ import pytest
 import torch
 import trimesh
 
-from fancy123.backbones.defects import smooth_warp_fields, warp_images
+from fancy123.backbones.view_defects import SMOOTH_CYCLES, warp_fields, warp_images
 from fancy123.components import StageContext
 from fancy123.conventions import get_convention
 from fancy123.enhancers.unproject import UnprojectConfig, unproject_enhancer
@@ -84,13 +84,12 @@ def test_bilinear_sampling_not_truncation(scene):
 def test_disagreement_small_for_exact_and_grows_with_warp(scene):
     _, cams, images, plan = scene
     exact = plan.disagreement(images)
-    gen = torch.Generator().manual_seed(0)
-    warped = warp_images(images, smooth_warp_fields(len(cams), (RES, RES), 3.0, 4, gen))
+    warped = warp_images(images, warp_fields(np.random.default_rng(0), len(cams), (RES, RES), 3.0, SMOOTH_CYCLES))
     more = plan.disagreement(warped)
     assert 0 <= exact < 0.05
     assert more > 1.5 * exact
-    gen = torch.Generator().manual_seed(0)
-    most = plan.disagreement(warp_images(images, smooth_warp_fields(len(cams), (RES, RES), 6.0, 4, gen)))
+    most = plan.disagreement(warp_images(images, warp_fields(np.random.default_rng(0), len(cams), (RES, RES), 6.0,
+                                                             SMOOTH_CYCLES)))
     assert most > more
 
 
