@@ -1,4 +1,11 @@
-"""``report.png``: the input and every stage's mesh rendered side by side."""
+"""``report.png``: the input and every stage's mesh rendered side by side.
+
+Rows: the input view (at the found input camera when a stage found it), a side view, a zoomed
+centre crop, an overlay of the input on the input-view render (half each) and their difference
+``1 - min(1, 3 |input - render|)`` per channel (white where they agree). Reading the overlay and
+difference rows of the stages before and after ``fidelity`` shows what the deformation fixed.
+The header names the input camera and the search's confidence when a camera search ran.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -10,6 +17,7 @@ from .conventions import get_convention
 from .state import Mesh, StageRecord, State
 
 LABEL_H = 22
+ROWS = ("input view", "side view (el 20, az 150)", "zoom (centre, 2x)", "overlay with input", "difference x3")
 
 
 def report_cameras(state: State, res: int) -> tuple[Cameras, Cameras]:
@@ -22,38 +30,61 @@ def report_cameras(state: State, res: int) -> tuple[Cameras, Cameras]:
     return cam, side
 
 
-def _render_tiles(mesh: Mesh, cams: tuple[Cameras, Cameras], res: int, renderer) -> list[np.ndarray]:
+def _area(img: torch.Tensor, res: int) -> torch.Tensor:
+    return torch.nn.functional.interpolate(img.permute(2, 0, 1)[None], size=(res, res), mode="area")[0].permute(1, 2, 0)
+
+
+def _render_tiles(mesh: Mesh, cams: tuple[Cameras, Cameras], res: int, renderer,
+                  input_full: torch.Tensor) -> list[np.ndarray]:
     from .render import render_rgba
 
     with torch.no_grad():
         front = render_rgba(mesh, cams[0], background=(1, 1, 1), renderer=renderer)[0, ..., :3]
         side = render_rgba(mesh, cams[1], background=(1, 1, 1), renderer=renderer)[0, ..., :3]
-    full = torch.nn.functional.interpolate(front.permute(2, 0, 1)[None], size=(res, res), mode="area")[0].permute(1, 2, 0)
+    full = _area(front, res)
     q = res // 2  # zoom: the centre of the 2x render, twice the detail of the full tile
     crop = front[q: q + res, q: q + res]
-    return [t.clamp(0, 1).cpu().numpy() for t in (full, side, crop)]
+    inp = input_full.to(full)
+    overlay = 0.5 * full + 0.5 * inp
+    diff = 1 - (3 * (full - inp).abs()).clamp(0, 1)
+    return [t.clamp(0, 1).cpu().numpy() for t in (full, side, crop, overlay, diff)]
+
+
+def camera_line(state: State, records: list[StageRecord]) -> str:
+    """One line naming the input camera found by a camera search (empty when none ran)."""
+    est = state.artifacts.get("camera_estimate")
+    if est is None:
+        return ""
+    fov = "orthographic" if est.fov_y_deg is None else f"fov {est.fov_y_deg:.1f}"
+    return (f"input camera: elevation {est.elevation:.1f}, azimuth {est.azimuth:.1f}, scale {est.scale:.2f}, {fov}; "
+            f"confidence {est.confidence:.2f}, silhouette IoU {est.iou:.3f}" + ("; " + est.notes[0] if est.notes else ""))
 
 
 def make_report(state: State, records: list[StageRecord], res: int = 256, renderer=None) -> Image.Image:
-    """Columns: input image, then each stage; rows: input view, side view, zoomed centre crop."""
+    """Columns: input image, then each stage; rows: :data:`ROWS`."""
     cams = report_cameras(state, res)
-    inp = state.input_image.detach().cpu()
+    inp = state.input_image.detach().cpu().float()
     rgb = inp[..., :3] * inp[..., 3:] + (1 - inp[..., 3:])
     inp_t = torch.nn.functional.interpolate(rgb.permute(2, 0, 1)[None], size=(2 * res, 2 * res), mode="bilinear",
                                             antialias=True, align_corners=False)[0].permute(1, 2, 0)
-    inp_full = torch.nn.functional.interpolate(inp_t.permute(2, 0, 1)[None], size=(res, res), mode="area")[0].permute(1, 2, 0)
+    inp_full = _area(inp_t, res)
     inp_crop = inp_t[res // 2: res // 2 + res, res // 2: res // 2 + res]
-    columns = [("input image", [inp_full.numpy(), np.ones((res, res, 3), np.float32), inp_crop.numpy()])]
+    blank = np.ones((res, res, 3), np.float32)
+    columns = [("input image", [inp_full.numpy(), blank, inp_crop.numpy(), inp_full.numpy(), blank])]
     for rec in records:
         columns.append((f"{rec.name} ({rec.mesh.num_faces // 1000}k f, {rec.seconds:.1f}s)",
-                        _render_tiles(rec.mesh.to(state.device), cams, res, renderer)))
-    width, height = res * len(columns), LABEL_H + 3 * res
+                        _render_tiles(rec.mesh.to(state.device), cams, res, renderer, inp_full)))
+    header = camera_line(state, records)
+    top = LABEL_H * (2 if header else 1)
+    width, height = res * len(columns), top + len(ROWS) * res
     canvas = Image.new("RGB", (width, height), "white")
     draw = ImageDraw.Draw(canvas)
+    if header:
+        draw.text((4, 4), header, fill=(0, 0, 0))
     for c, (label, tiles) in enumerate(columns):
-        draw.text((c * res + 4, 4), label, fill=(0, 0, 0))
+        draw.text((c * res + 4, top - LABEL_H + 4), label, fill=(0, 0, 0))
         for r, tile in enumerate(tiles):
-            canvas.paste(Image.fromarray((tile * 255 + 0.5).astype(np.uint8)), (c * res, LABEL_H + r * res))
-    for r, name in enumerate(("input view", "side view (el 20, az 150)", "zoom (centre, 2x)")):
-        draw.text((4, LABEL_H + r * res + 4), name, fill=(90, 90, 90))
+            canvas.paste(Image.fromarray((tile * 255 + 0.5).astype(np.uint8)), (c * res, top + r * res))
+    for r, name in enumerate(ROWS):
+        draw.text((4, top + r * res + 4), name, fill=(90, 90, 90))
     return canvas

@@ -117,12 +117,15 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
                                           input_background=background)
             features.update({f"{m}/gt": f for m, f in ev.dataset_features(None).items()})
             tiles.append(_tile(on_white(state.input_image, background)))
+            eye = result.eval_info["input_camera"].centers[0] if "input_camera" in result.eval_info else None
+            holder["truth"] = {} if eye is None else {  # the true input camera, for camera_search's columns
+                "input_elevation_true": float(torch.rad2deg(torch.asin(eye[1] / eye.norm())))}
             tiles.extend(_tile(ev.gt_images[v]) for v in GRID_VIEWS)
         t0 = time.perf_counter()
         scores, renders = holder["ev"].score(record.mesh)
         features.update({f"{m}/{record.name}": f for m, f in holder["ev"].dataset_features(renders).items()})
         tiles.extend(_tile(renders[v, ..., :3]) for v in GRID_VIEWS)
-        row = {"object": name, "stage": record.name, **scores, **record.info,
+        row = {"object": name, "stage": record.name, **scores, **record.info, **holder["truth"],
                "seconds": record.seconds, "faces": record.mesh.num_faces, "eval_seconds": time.perf_counter() - t0}
         rows.append(row)
 

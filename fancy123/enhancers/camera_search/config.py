@@ -1,0 +1,41 @@
+"""Settings of the ``camera_search`` enhancer (``enhancers.camera_search.<name>=...``); no torch."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ...config import param
+
+MODES = ("auto", "elevation", "elevation_azimuth", "full")
+METRICS = ("lpips_alex", "lpips_vgg", "mse")
+
+
+@dataclass
+class CameraSearchConfig:
+    """Find the input image's camera in the backbone's frame: a grid search over the angles the
+    convention leaves unknown, then a short gradient refinement (SPEC section 4)."""
+
+    mode: str = param("auto", "what to search: auto (from the convention: elevation when the azimuth "
+                              "is relative, elevation + azimuth when it is absolute), elevation, "
+                              "elevation_azimuth, or full (azimuth, elevation and field of view)",
+                      choices=MODES)
+    metric: str = param("lpips_alex", "image distance of the search: lpips_alex, lpips_vgg or mse "
+                                      "(masked RGB + silhouette MSE)", choices=METRICS)
+    res: int = param(128, "side of the renders compared with the (downsampled) input (pixels)", ge=32)
+    elevation_step: float = param(3.0, "coarse elevation step over -90..90 (degrees)", gt=0, le=30)
+    azimuth_step: float = param(10.0, "coarse azimuth step over 0..360 (degrees; modes that search it)",
+                                gt=0, le=90)
+    fine_step: float = param(1.0, "fine grid step around the coarse best (degrees)", gt=0)
+    fine_span: float = param(3.0, "fine grid half-width around the coarse best (degrees)", ge=0)
+    fov_range: list = param([15.0, 60.0], "full mode: [min, max] field of view searched (degrees)",
+                            gt=1, lt=170)
+    fov_steps: int = param(6, "full mode: fields of view searched in fov_range", ge=1)
+    scale_search: bool = param(False, "also search the camera distance (apparent mesh scale)")
+    scales: list = param([0.8, 0.9, 1.0, 1.1, 1.25], "distance multipliers tried when scale_search", gt=0)
+    refine_steps: int = param(0, "Adam steps refining the found angles after the fine grid (0: none; each "
+                                 "LPIPS step costs about as much as 6 grid cameras)", ge=0)
+    refine_lr: float = param(0.3, "Adam learning rate of the refinement (degrees per step)", gt=0)
+    ambiguity: float = param(0.1, "warn (and lower the confidence) when the second-best basin's distance "
+                                  "is within this fraction of the best's", ge=0, le=1)
+    chunk: int = param(16, "candidate renders per batch (memory bound)", ge=1)
+    cpu_threads: int = param(1, "torch threads for the search on CPU (small ops: 1 is faster than 2 on a "
+                                "busy 2-core host; 0 = as is)", ge=0)

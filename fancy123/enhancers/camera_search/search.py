@@ -1,0 +1,284 @@
+"""The camera search itself: score candidate input cameras by comparing renders of the mesh
+with the input image, find the best basin of a coarse grid, refine it on a fine grid and by
+gradient descent, and say how sure the answer is.
+
+Angles are degrees in the project frame (``fancy123.cameras``); a candidate is (elevation,
+azimuth) at a field of view and a distance multiplier ``scale`` applied to the convention's
+input camera (orthographic conventions: ``scale`` multiplies the view extent).
+"""
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ...cameras import Cameras
+from ...conventions import Convention
+from ...render import render_rgba
+from ...state import InputError, Mesh
+from .config import CameraSearchConfig
+
+log = logging.getLogger(__name__)
+WHITE = (1.0, 1.0, 1.0)
+
+
+@dataclass
+class CameraEstimate:
+    """A found input camera and how sure the search is about it.
+
+    Attributes:
+        elevation, azimuth: degrees; scale: distance (orthographic: extent) multiplier;
+        fov_y_deg: vertical field of view (None: orthographic).
+        loss: the search metric at the camera; iou: input-view silhouette IoU there.
+        confidence: relative gap (in [0, 1]) between the best and the second-best basin of the
+            coarse grid (1 - best / second); near 0 means two cameras explain the input equally.
+        runner_up: (elevation, azimuth, loss) of the second-best basin, or None.
+        seconds: wall time of the search.
+    """
+
+    elevation: float
+    azimuth: float
+    scale: float
+    fov_y_deg: float | None
+    loss: float
+    iou: float
+    confidence: float
+    runner_up: tuple[float, float, float] | None = None
+    seconds: float = 0.0
+    evaluated: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    def cameras(self, conv: Convention, res: int | tuple[int, int], device=None) -> Cameras:
+        """The camera as a one-camera batch rendering at ``res``."""
+        return make_cameras(conv, [self.elevation], [self.azimuth], self.scale, self.fov_y_deg, res, device)
+
+
+def make_cameras(conv: Convention, elevation, azimuth, scale, fov_y_deg: float | None, res, device=None) -> Cameras:
+    """Cameras of the convention's input optics at the given angles (sequences or tensors, degrees).
+
+    Perspective: distance ``input_distance * scale``, corrected for a field of view other than the
+    convention's so that the object keeps its apparent size; ``scale`` may be a tensor (refinement)."""
+    if conv.input_fov_y_deg is None:
+        return Cameras.from_orbit(elevation, azimuth, conv.input_distance, res,
+                                  ortho_extent=float(conv.ortho_extent) * float(scale), device=device)
+    fov = conv.input_fov_y_deg if fov_y_deg is None else fov_y_deg
+    fov_factor = math.tan(math.radians(conv.input_fov_y_deg) / 2) / math.tan(math.radians(fov) / 2)
+    return Cameras.from_orbit(elevation, azimuth, conv.input_distance * fov_factor * scale, res, fov_y_deg=fov,
+                              device=device)
+
+
+class ViewScorer:
+    """Distances between the input image and renders of one mesh, at one search resolution.
+
+    ``input_image``: (H, W, 4) straight RGBA; it is composited on white and area-downsampled to
+    ``cfg.res`` (renders are made at that size directly)."""
+
+    def __init__(self, mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: CameraSearchConfig,
+                 renderer=None):
+        h, w = input_image.shape[:2]
+        if h != w:
+            raise InputError(f"camera_search: the input image must be square (recentred), got {h}x{w}")
+        self.mesh, self.conv, self.cfg, self.renderer = mesh, conv, cfg, renderer
+        self.res = min(cfg.res, h)
+        img = input_image.to(mesh.device, torch.float32)
+        rgb = img[..., :3] * img[..., 3:] + (1 - img[..., 3:])
+        small = F.interpolate(torch.cat([rgb, img[..., 3:]], -1).permute(2, 0, 1)[None], size=(self.res,) * 2,
+                              mode="area")[0].permute(1, 2, 0)
+        self.target_rgb, self.target_alpha = small[..., :3], small[..., 3]
+        if float(self.target_alpha.sum()) <= 0:
+            raise InputError("camera_search: the input image's alpha is empty (no object to match); "
+                             "give an RGBA picture with the object opaque, or input_background_removal=rembg")
+        self.lpips = None
+        if cfg.metric.startswith("lpips"):
+            from ...metrics.lpips import get_lpips
+            self.lpips = get_lpips(cfg.metric.split("_")[1], device=mesh.device)
+
+    def render(self, cams: Cameras) -> torch.Tensor:
+        """(N, res, res, 4) renders on white."""
+        return render_rgba(self.mesh, cams, background=WHITE, renderer=self.renderer)
+
+    def distance(self, renders: torch.Tensor) -> torch.Tensor:
+        """(N,) metric of renders (N, res, res, 4) against the input."""
+        rgb, alpha = renders[..., :3], renders[..., 3]
+        if self.lpips is not None:
+            x = rgb.permute(0, 3, 1, 2) * 2 - 1
+            y = (self.target_rgb.permute(2, 0, 1)[None] * 2 - 1).expand_as(x)
+            return self.lpips(x, y)
+        return masked_mse(rgb, alpha, self.target_rgb, self.target_alpha)
+
+    def iou(self, renders: torch.Tensor) -> torch.Tensor:
+        """(N,) silhouette IoU (alpha > 0.5) with the input."""
+        a, b = renders[..., 3] > 0.5, (self.target_alpha > 0.5)[None]
+        inter = (a & b).flatten(1).sum(1).float()
+        union = (a | b).flatten(1).sum(1).float().clamp_min(1)
+        return inter / union
+
+    def score(self, elevation: np.ndarray, azimuth: np.ndarray, scale: float, fov: float | None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Metric and IoU (both (N,) numpy) of the cameras at the given angle pairs."""
+        losses, ious = [], []
+        with torch.no_grad():
+            for i in range(0, len(elevation), self.cfg.chunk):
+                cams = make_cameras(self.conv, elevation[i:i + self.cfg.chunk], azimuth[i:i + self.cfg.chunk],
+                                    scale, fov, self.res, self.mesh.device)
+                r = self.render(cams)
+                losses.append(self.distance(r).cpu())
+                ious.append(self.iou(r).cpu())
+        return torch.cat(losses).numpy().astype(np.float64), torch.cat(ious).numpy().astype(np.float64)
+
+
+def masked_mse(rgb: torch.Tensor, alpha: torch.Tensor, target_rgb: torch.Tensor, target_alpha: torch.Tensor
+               ) -> torch.Tensor:
+    """(N,) mean squared RGB error over the union of the silhouettes plus the silhouette MSE.
+    rgb (N, H, W, 3), alpha (N, H, W); targets (H, W, 3), (H, W)."""
+    union = torch.maximum(alpha, target_alpha[None]).clamp_min(0)
+    err = (rgb - target_rgb[None]).square().sum(-1)
+    rgb_term = (err * union).flatten(1).sum(1) / union.flatten(1).sum(1).clamp_min(1.0)
+    return rgb_term + (alpha - target_alpha[None]).square().flatten(1).mean(1)
+
+
+def _basins(loss: np.ndarray, wrap_azimuth: bool) -> list[tuple[int, ...]]:
+    """Indices of the local minima of a 1D (elevation) or 2D (elevation x azimuth) grid, best first;
+    azimuth wraps around when ``wrap_azimuth``."""
+    if loss.ndim == 1:
+        loss = loss[:, None]
+    n_el, n_az = loss.shape
+    pad_el = np.pad(loss, ((1, 1), (0, 0)), constant_values=np.inf)
+    if n_az > 1:
+        pad = np.pad(pad_el, ((0, 0), (1, 1)), mode="wrap" if wrap_azimuth else "constant",
+                     constant_values=np.inf)
+    else:
+        pad = np.pad(pad_el, ((0, 0), (1, 1)), constant_values=np.inf)
+    centre = pad[1:-1, 1:-1]
+    is_min = np.ones_like(centre, dtype=bool)
+    for de, da in itertools.product((-1, 0, 1), repeat=2):
+        if de == 0 and da == 0:
+            continue
+        nb = pad[1 + de: 1 + de + n_el, 1 + da: 1 + da + n_az]
+        is_min &= centre <= nb
+    idx = np.argwhere(is_min)
+    order = np.argsort(loss[idx[:, 0], idx[:, 1]], kind="stable")
+    return [tuple(int(x) for x in idx[i]) for i in order]
+
+
+def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: CameraSearchConfig,
+                  renderer=None) -> CameraEstimate:
+    """Find the input image's camera for ``mesh`` (in the backbone's frame).
+
+    Raises InputError when the input's silhouette overlaps no render of any searched camera."""
+    t0 = time.perf_counter()
+    scorer = ViewScorer(mesh, input_image, conv, cfg, renderer)
+    mode = cfg.mode
+    if mode == "auto":
+        mode = "elevation_azimuth" if conv.azimuth_absolute else "elevation"
+    search_az = mode in ("elevation_azimuth", "full")
+    el_step = cfg.elevation_step if mode == "elevation" else max(cfg.elevation_step, cfg.azimuth_step)
+    elevations = np.arange(-90.0, 90.0 + 1e-9, el_step)
+    azimuths = np.arange(0.0, 360.0 - 1e-9, cfg.azimuth_step) if search_az else np.zeros(1)
+    fovs: list[float | None] = [None]
+    if mode == "full" and conv.input_fov_y_deg is not None:
+        fovs = [float(f) for f in np.linspace(cfg.fov_range[0], cfg.fov_range[1], cfg.fov_steps)]
+    ee, aa = np.meshgrid(elevations, azimuths, indexing="ij")
+    evaluated = 0
+
+    # coarse grid, per field of view
+    best = None
+    for fov in fovs:
+        loss, iou = scorer.score(ee.ravel(), aa.ravel(), 1.0, fov)
+        evaluated += loss.size
+        grid = loss.reshape(ee.shape)
+        if best is None or grid.min() < best[0].min():
+            best = (grid, iou.reshape(ee.shape), fov)
+    grid, grid_iou, fov = best
+    if float(grid_iou.max()) <= 0:
+        raise InputError("camera_search: the input's silhouette overlaps no render of the mesh under any searched "
+                         f"camera ({evaluated} cameras, mode {mode}); is the input image of this object, and "
+                         "recentred like the backbone's input?")
+    basins = _basins(grid if search_az else grid[:, 0], wrap_azimuth=True)
+    b0 = basins[0]
+    el0, az0 = float(ee[b0[0], b0[1]]), float(aa[b0[0], b0[1]])
+    best_loss = float(grid[b0[0], b0[1]])
+    if len(basins) > 1:
+        b1 = basins[1]
+        runner = (float(ee[b1[0], b1[1]]), float(aa[b1[0], b1[1]]), float(grid[b1[0], b1[1]]))
+    else:
+        runner = None
+    second = runner[2] if runner else float(grid.max())
+    confidence = float(np.clip(1 - best_loss / max(second, 1e-12), 0, 1))
+
+    # fine grid around the best basin
+    offs = np.arange(-cfg.fine_span, cfg.fine_span + 1e-9, cfg.fine_step) if cfg.fine_span > 0 else np.zeros(1)
+    fe, fa = np.meshgrid(el0 + offs, (az0 + offs) if search_az else np.array([az0]), indexing="ij")
+    fe, fa = fe.ravel(), fa.ravel()
+    keep = np.abs(fe) <= 90
+    fe, fa = fe[keep], fa[keep]
+    loss, _ = scorer.score(fe, fa, 1.0, fov)
+    evaluated += loss.size
+    i = int(np.argmin(loss))
+    el0, az0, best_loss = float(fe[i]), float(fa[i]), float(loss[i])
+
+    # optional scale search at the found angles
+    scale = 1.0
+    if cfg.scale_search:
+        for s in cfg.scales:
+            ls, _ = scorer.score(np.array([el0]), np.array([az0]), float(s), fov)
+            evaluated += 1
+            if float(ls[0]) < best_loss:
+                scale, best_loss = float(s), float(ls[0])
+
+    el0, az0, scale, best_loss = _refine(scorer, el0, az0, scale, fov, search_az, cfg, best_loss)
+    _, iou = scorer.score(np.array([el0]), np.array([az0]), scale, fov)
+    est = CameraEstimate(el0, float((az0 + 180) % 360 - 180), scale, fov if fov is not None else conv.input_fov_y_deg,
+                         best_loss, float(iou[0]), confidence, runner, time.perf_counter() - t0, evaluated + 1)
+    if runner is not None and confidence < cfg.ambiguity:
+        est.notes.append(f"ambiguous: best basin elevation {est.elevation:.1f}, azimuth {est.azimuth:.1f} "
+                         f"({best_loss:.4f}) vs elevation {runner[0]:.1f}, azimuth {runner[1]:.1f} "
+                         f"({runner[2]:.4f}); confidence {confidence:.2f} < {cfg.ambiguity}")
+    if est.iou < 0.5:
+        est.notes.append(f"poor fit: silhouette IoU {est.iou:.2f} at the best camera; the input camera cannot be "
+                         "determined confidently (is the mesh this object, in the backbone's frame?)")
+    return est
+
+
+def _refine(scorer: ViewScorer, el: float, az: float, scale: float, fov, search_az: bool,
+            cfg: CameraSearchConfig, start_loss: float) -> tuple[float, float, float, float]:
+    """Adam on the searched angles (and log-scale when scale_search) under
+    0.01 MSE(mask) + 0.01 MSE(RGB) + metric; keeps the best camera seen (grid point included)."""
+    if cfg.refine_steps <= 0:
+        return el, az, scale, start_loss
+    dev = scorer.mesh.device
+    params = {"el": torch.tensor([el], device=dev, requires_grad=True)}
+    if search_az:
+        params["az"] = torch.tensor([az], device=dev, requires_grad=True)
+    perspective = scorer.conv.input_fov_y_deg is not None
+    if cfg.scale_search and perspective:
+        params["log_scale"] = torch.tensor([math.log(scale)], device=dev, requires_grad=True)
+    groups = [{"params": [params["el"]] + ([params["az"]] if "az" in params else []), "lr": cfg.refine_lr}]
+    if "log_scale" in params:
+        groups.append({"params": [params["log_scale"]], "lr": 0.01})
+    opt = torch.optim.Adam(groups)
+    best = (start_loss, el, az, scale)
+    for _ in range(cfg.refine_steps):
+        opt.zero_grad()
+        e = params["el"].clamp(-90, 90)
+        a = params.get("az", torch.tensor([az], device=dev))
+        s = params["log_scale"].exp() if "log_scale" in params else scale
+        cams = make_cameras(scorer.conv, e, a, s, fov, scorer.res, dev)
+        r = scorer.render(cams)
+        metric = scorer.distance(r)[0]
+        value = float(metric.detach())
+        if value < best[0]:
+            best = (value, float(e.detach()), float(a.detach()), float(s))
+        loss = metric + 0.01 * (r[0, ..., 3] - scorer.target_alpha).square().mean() \
+            + 0.01 * (r[0, ..., :3] - scorer.target_rgb).square().mean()
+        if not torch.isfinite(loss):
+            break
+        loss.backward()
+        opt.step()
+    return best[1], best[2], best[3], best[0]

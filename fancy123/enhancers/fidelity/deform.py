@@ -1,0 +1,94 @@
+"""Jacobian-field deformation of a mesh toward the input image (the optimisation of ``fidelity``).
+
+The variables are the per-face Jacobians ``J`` (F, 3, 3), starting at the rest ``J0``; each step
+solves for the vertices (:class:`fancy123.geometry.PoissonSolver`, factorised once), renders the
+coloured mesh from the input camera and takes an Adam step on
+``w_rgb MSE(RGB) + w_alpha MSE(alpha) + w_laplacian mean ||L X||^2`` (X = V' - V0 or V').
+The best-loss Jacobians are kept. Vertex colours are per vertex, so they move with the mesh.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+
+from ...cameras import Cameras
+from ...geometry import PoissonSolver, laplacian_energy, uniform_laplacian
+from ...render import render_rgba
+from ...state import Mesh
+from .config import FidelityConfig
+
+log = logging.getLogger(__name__)
+WHITE = (1.0, 1.0, 1.0)
+
+
+@dataclass
+class DeformResult:
+    """vertices: (V, 3) float32 best deformed positions; losses: total loss per step;
+    best_iteration: step of the kept vertices (-1: the rest mesh); stopped: why it stopped early."""
+
+    vertices: torch.Tensor
+    losses: list[float] = field(default_factory=list)
+    best_iteration: int = -1
+    stopped: str | None = None
+    seconds: float = 0.0
+
+
+def target_images(input_image: torch.Tensor, res: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The input (H, W, 4) straight RGBA as (res, res, 3) RGB on white and (res, res) alpha."""
+    img = input_image.float()
+    rgb = img[..., :3] * img[..., 3:] + (1 - img[..., 3:])
+    small = F.interpolate(torch.cat([rgb, img[..., 3:]], -1).permute(2, 0, 1)[None], size=(res, res),
+                          mode="area")[0].permute(1, 2, 0)
+    return small[..., :3], small[..., 3]
+
+
+def deform_to_input(mesh: Mesh, input_image: torch.Tensor, camera: Cameras, cfg: FidelityConfig,
+                    renderer=None) -> DeformResult:
+    """Optimise per-face Jacobians so that ``mesh`` rendered by ``camera`` matches ``input_image``.
+
+    A non-finite loss or gradient stops the loop (``stopped`` says where); the best finite
+    vertices so far are returned, never NaN ones."""
+    t0 = time.perf_counter()
+    rest = mesh.vertices.detach()
+    res = min(cfg.opt_res, int(input_image.shape[0]))
+    target_rgb, target_alpha = target_images(input_image.to(rest.device), res)
+    cam = camera.with_resolution(res)
+    result = DeformResult(rest.clone())
+    if cfg.iterations == 0:
+        return result
+    solver = PoissonSolver.build(rest, mesh.faces)
+    lap = uniform_laplacian(mesh.faces, mesh.num_vertices, dtype=torch.float64)
+    rest64 = rest.double()
+    jac = solver.rest_jacobians.float().clone().requires_grad_(True)
+    opt = torch.optim.Adam([jac], lr=cfg.lr)
+    best = math.inf
+    for it in range(cfg.iterations):
+        opt.zero_grad(set_to_none=True)
+        verts64 = solver.solve(jac)
+        verts = verts64.float()
+        img = render_rgba(mesh.with_(vertices=verts), cam, background=WHITE, renderer=renderer)[0]
+        loss = cfg.w_rgb * (img[..., :3] - target_rgb).square().mean() \
+            + cfg.w_alpha * (img[..., 3] - target_alpha).square().mean()
+        if cfg.w_laplacian > 0:
+            x = verts64 - rest64 if cfg.laplacian_of == "offset" else verts64
+            loss = loss + cfg.w_laplacian * laplacian_energy(lap, x).float()
+        value = float(loss.detach())
+        if not math.isfinite(value):
+            result.stopped = f"non-finite loss at iteration {it}"
+            break
+        result.losses.append(value)
+        if value < best:  # the vertices of this step's Jacobians, before the update
+            best, result.best_iteration = value, it
+            result.vertices = verts.detach().clone()
+        loss.backward()
+        if not bool(torch.isfinite(jac.grad).all()):
+            result.stopped = f"non-finite gradient at iteration {it}"
+            break
+        opt.step()
+    result.seconds = time.perf_counter() - t0
+    return result
