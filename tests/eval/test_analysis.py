@@ -117,3 +117,21 @@ def test_reproduces_the_committed_closures(warp, tmp_path):
     committed = json.loads((RESULTS / f"{warp}_closure.json").read_text())
     assert {k: v for k, v in out.items() if k != "inputs"} == {k: v for k, v in committed.items() if k != "inputs"}
     assert out["objects"] == 35
+
+
+def test_stage_diagnostics_are_columns_and_summary_means(tmp_path):
+    """A scalar a stage records (here a camera search's elevation) is a column of
+    per_object.csv and a mean in summary.json, whatever its name; closure still reads the run."""
+    rows = [_row("a", "backbone", 20.0), _row("a", "unproject", 30.0, 0.01),
+            _row("b", "backbone", 22.0), _row("b", "unproject", 32.0, 0.03)]
+    rows[0]["input_elevation_found"], rows[2]["input_elevation_found"] = 10.0, 20.0
+    rows[1]["some_plugin_score"], rows[3]["some_plugin_score"] = 1.0, float("nan")
+    run = _write_run(tmp_path / "run", rows)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["stages"]["backbone"]["input_elevation_found"] == pytest.approx(15.0)
+    assert summary["stages"]["unproject"]["some_plugin_score"] == 1.0  # NaN left out of the mean
+    assert "input_elevation_found" not in summary["stages"]["unproject"]
+    header = (run / "per_object.csv").read_text().splitlines()[0].split(",")
+    assert {"input_elevation_found", "some_plugin_score"} <= set(header)
+    out = closure_analysis(StageRef(run, "unproject"), StageRef(run, "unproject"), StageRef(run, "unproject"))
+    assert out["objects"] == 2 and "input_elevation_found" not in out["stages"]["ours"]
