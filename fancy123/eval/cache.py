@@ -106,10 +106,11 @@ def plugin_sources(cfg: DictConfig, registry: Registry, metrics: list[str]) -> d
         used.append(("renderer", cfg.renderer.name))
     out = {}
     for kind, name in used:
+        obj = registry.get(kind, name).obj
+        target = obj._target() if hasattr(type(obj), "_target") else obj  # a lazily imported built-in
         try:
-            obj = registry.get(kind, name).obj
-            source = Path(inspect.getsourcefile(getattr(obj, "_target", lambda: obj)()) or "")
-        except Exception:  # not introspectable (a C extension, a lambda in a REPL): name only
+            source = Path(inspect.getsourcefile(target if callable(target) else type(target)) or "")
+        except (TypeError, OSError):  # no Python source (a C extension, a REPL object): the name only
             continue
         if source.is_file() and PACKAGE_DIR not in source.resolve().parents:
             out[f"{kind}/{name}"] = _files_digest([source], source.parent)

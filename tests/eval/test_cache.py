@@ -18,7 +18,7 @@ from fancy123.api import compose
 from fancy123.eval import cache, runner
 from fancy123.metrics.optional import INCEPTION_FILE, fid_from_features
 from fancy123.paths import EXAMPLE_OBJECT
-from fancy123.registry import get_plugin_manager
+from fancy123.registry import build_registry, get_plugin_manager
 
 SMALL = {"eval": "fast", "eval.res": 48, "eval.samples": 2000, "input_res": 96, "backbone.view_res": 64,
          "backbone.remesh_faces": 2000, "progress": False}
@@ -134,6 +134,8 @@ def test_a_plugin_geometry_metric_is_a_column_and_a_summary_key(tmp_path, lion_r
     try:
         cfg = _cfg(lion_root, **{"eval.metrics": ["psnr", "extent_ratio", "normal_err"]})
         summary = runner.evaluate(cfg, tmp_path / "run")
+        # the plugin's source file is part of the key; built-ins are in the code version
+        sources = cache.plugin_sources(cfg, build_registry(), ["psnr", "extent_ratio"])
     finally:
         pm.unregister(name="extent-plugin")
     row = next(csv.DictReader(open(tmp_path / "run" / "per_object.csv")))
@@ -142,6 +144,7 @@ def test_a_plugin_geometry_metric_is_a_column_and_a_summary_key(tmp_path, lion_r
     assert summary["stages"]["backbone"]["extent_ratio"] == pytest.approx(ratio)
     assert summary["stages"]["backbone"]["normal_err"] > 0
     assert "extent_ratio" in (tmp_path / "run" / "summary.md").read_text()
+    assert list(sources) == ["metric/extent_ratio"]
 
 
 class TinyFeatures(torch.nn.Module):
