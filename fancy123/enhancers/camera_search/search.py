@@ -150,9 +150,8 @@ def _basins(loss: np.ndarray, wrap_azimuth: bool) -> list[tuple[int, ...]]:
         loss = loss[:, None]
     n_el, n_az = loss.shape
     pad_el = np.pad(loss, ((1, 1), (0, 0)), constant_values=np.inf)
-    if n_az > 1:
-        pad = np.pad(pad_el, ((0, 0), (1, 1)), mode="wrap" if wrap_azimuth else "constant",
-                     constant_values=np.inf)
+    if n_az > 1 and wrap_azimuth:
+        pad = np.pad(pad_el, ((0, 0), (1, 1)), mode="wrap")
     else:
         pad = np.pad(pad_el, ((0, 0), (1, 1)), constant_values=np.inf)
     centre = pad[1:-1, 1:-1]

@@ -1,0 +1,98 @@
+"""Camera search on a real scan (the bundled lion, simulated backbone): it recovers a known input
+elevation, refuses an input it cannot match, and says when it is unsure."""
+import logging
+
+import pytest
+import torch
+
+from fancy123.backbones.config import SimulatedBackboneConfig
+from fancy123.backbones.simulated import simulated_backbone
+from fancy123.components import StageContext
+from fancy123.conventions import get_convention
+from fancy123.enhancers.camera_search import CameraSearchConfig, camera_search_enhancer, search_camera
+from fancy123.state import InputError, State
+
+LOW = {"view_res": 64, "remesh_faces": 12000, "input_res": 256, "distort": 0.0, "blur": 0.0}
+
+
+def _sim(example_object, **over):
+    cfg = SimulatedBackboneConfig(object=str(example_object), **{**LOW, **over})
+    return simulated_backbone(cfg, StageContext(progress=False))
+
+
+def _true_elevation(result) -> float:
+    eye = result.eval_info["input_camera"].centers[0]
+    return float(torch.rad2deg(torch.asin(eye[1] / eye.norm())))
+
+
+def _copy(s: State) -> State:
+    return State(input_image=s.input_image, mesh=s.mesh.clone(), convention=s.convention, views=s.views)
+
+
+@pytest.fixture(scope="module")
+def elevated(example_object):
+    return _sim(example_object, input_elevation=20.0)
+
+
+@pytest.mark.parametrize("metric", ["mse", "lpips_alex"])
+def test_recovers_known_elevation(elevated, metric, weights_dir):
+    state = _copy(elevated.state)
+    assert state.input_camera is None  # the backbone does not tell
+    out = camera_search_enhancer(state, CameraSearchConfig(metric=metric), StageContext(progress=False))
+    found = out.artifacts["input_elevation_found"]
+    assert abs(found - _true_elevation(elevated)) <= 2.0, found
+    assert abs(_true_elevation(elevated) - 20.0) < 1e-3
+    assert out.artifacts["input_azimuth_found"] == 0.0  # InstantMesh: relative azimuth, not searched
+    assert out.input_camera is not None and out.input_camera.resolution == (256, 256)
+    assert out.artifacts["input_camera_iou"] > 0.9
+    assert 0 < out.artifacts["input_camera_confidence"] <= 1
+
+
+def test_absolute_azimuth_convention_searches_both_angles(example_object):
+    res = _sim(example_object, convention="lgm", input_elevation=10.0, input_res=128)
+    cfg = CameraSearchConfig(metric="mse", res=64, elevation_step=10, azimuth_step=10, fine_step=2, fine_span=4)
+    est = search_camera(res.state.mesh, res.state.input_image, get_convention("lgm"), cfg)
+    assert est.evaluated > 19 * 36  # the coarse grid covers both angles
+    assert abs(est.elevation - _true_elevation(res)) <= 3.0
+    assert abs(est.azimuth) <= 3.0  # the simulated backbone rotates the input to azimuth 0
+
+
+def test_empty_or_disjoint_silhouette_is_a_clear_error(elevated):
+    state = elevated.state
+    conv = get_convention(state.convention)
+    empty = state.input_image.clone()
+    empty[..., 3] = 0
+    with pytest.raises(InputError, match="alpha is empty"):
+        search_camera(state.mesh, empty, conv, CameraSearchConfig(metric="mse"))
+    corner = torch.zeros_like(state.input_image)
+    corner[:6, :6] = 1.0  # an object no render of the centred mesh reaches
+    with pytest.raises(InputError, match="overlaps no render"):
+        search_camera(state.mesh, corner, conv, CameraSearchConfig(metric="mse"))
+
+
+def test_symmetric_object_is_reported_ambiguous(caplog):
+    # an ellipsoid coloured by sign(x z) looks the same from azimuth 0 and 180 (a half turn about
+    # the vertical axis maps it onto itself) and different from 90 and 270
+    import trimesh
+
+    from fancy123.render import render_rgba
+    from fancy123.state import Mesh
+
+    tm = trimesh.creation.icosphere(subdivisions=3)
+    v = torch.tensor(tm.vertices, dtype=torch.float32) * torch.tensor([0.9, 0.6, 0.5])
+    side = torch.sign(v[:, 0] * v[:, 2])[:, None]
+    colors = (0.5 + 0.4 * side * torch.tensor([[1.0, -1.0, 0.5]])).clamp(0, 1)
+    mesh = Mesh(v, torch.tensor(tm.faces, dtype=torch.int64), colors)
+    conv = get_convention("instantmesh")
+    with torch.no_grad():
+        image = render_rgba(mesh, conv.input_cameras(30.0, 0.0, res=128))[0]
+    s = State(input_image=image, mesh=mesh, convention="instantmesh")
+    cfg = CameraSearchConfig(mode="elevation_azimuth", metric="mse", res=64, fine_span=0)
+    with caplog.at_level(logging.WARNING, logger="fancy123.enhancers.camera_search.enhancer"):
+        out = camera_search_enhancer(s, cfg, StageContext(progress=False))
+    est = out.artifacts["camera_estimate"]
+    assert abs(est.elevation - 30.0) <= 1.0 and min(abs(est.azimuth), abs(abs(est.azimuth) - 180)) <= 1.0
+    el2, az2, _ = est.runner_up
+    assert abs(el2 - 30.0) <= 1.0 and abs(abs(az2 - est.azimuth) - 180) <= 1.0  # the half-turned camera
+    assert est.confidence < 0.1
+    assert "ambiguous: best basin elevation" in caplog.text and "vs elevation" in caplog.text
