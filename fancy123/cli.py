@@ -3,7 +3,9 @@
 Every mistake a user can make on the command line ends as one line on stderr and exit code 2:
 unknown components (checked before Hydra starts), Hydra's own composition errors (unknown keys,
 override syntax), and bad values (:class:`fancy123.config.ConfigError`, raised before the
-backbone runs). ``hydra.verbose=true`` or ``HYDRA_FULL_ERROR=1`` shows the traceback instead.
+backbone runs), bad input files and run directories (checked before the backbone too), and
+unusable data found later. Ctrl-C ends a run with one line and exit code 130.
+``hydra.verbose=true`` or ``HYDRA_FULL_ERROR=1`` shows the traceback instead.
 """
 from __future__ import annotations
 
@@ -90,6 +92,17 @@ def hydra_error_line(exc: BaseException) -> str:
     return "; ".join(lines[:2]) or type(exc).__name__
 
 
+def run_dir_error_line(exc: OSError) -> str:
+    """One line for an OSError Hydra raised while creating the run directory or its log."""
+    from pathlib import Path
+    name = getattr(exc, "filename", None)
+    if name and isinstance(exc, (FileExistsError, NotADirectoryError)):
+        blocker = next((p for p in [Path(name), *Path(name).parents] if p.exists() and not p.is_dir()), Path(name))
+        return f"hydra.run.dir: {blocker} is a file, not a directory; choose another hydra.run.dir"
+    where = f" {name}" if name else ""
+    return f"hydra.run.dir: cannot write the run directory{where} ({exc.strerror or exc}); choose another hydra.run.dir"
+
+
 def run_hydra_app(config_name: str, task: Callable[[Any, str], Any], prog: str) -> None:
     """Compose ``conf/<config_name>.yaml`` with Hydra (CLI overrides, multirun) and call
     ``task(cfg, run_dir)`` per job; every user error is one line on stderr and exit code 2."""
@@ -116,8 +129,36 @@ def run_hydra_app(config_name: str, task: Callable[[Any, str], Any], prog: str) 
     except (HydraException, OmegaConfBaseException) as exc:
         print(f"{prog}: error: {hydra_error_line(exc)}", file=sys.stderr)
         sys.exit(2)
+    except OSError as exc:  # Hydra could not create the run directory or its log file there
+        print(f"{prog}: error: {run_dir_error_line(exc)}", file=sys.stderr)
+        sys.exit(2)
     finally:
         os.environ.pop("HYDRA_FULL_ERROR", None)
+
+
+INTERRUPTED = 130  # the shell's code for a process ended by SIGINT (128 + 2)
+
+
+def interrupted(exc: BaseException) -> bool:
+    """Ctrl-C, also when it surfaced as another error (numba's dispatcher reports a
+    KeyboardInterrupt raised inside a compiled call as a SystemError)."""
+    while exc is not None:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def guard_interrupt(main: Callable[[], Any], prog: str) -> None:
+    """Run ``main``; Ctrl-C ends it with one line and exit code 130 (the run removed its
+    partial outputs on the way out: :meth:`fancy123.io.rundir.RunDir.discard`)."""
+    try:
+        main()
+    except BaseException as exc:
+        if isinstance(exc, SystemExit) or not interrupted(exc) or _wants_traceback(sys.argv[1:]):
+            raise
+        print(f"{prog}: interrupted; the run's partial outputs were removed", file=sys.stderr)
+        sys.exit(INTERRUPTED)
 
 
 def _run_task(cfg, run_dir: str) -> None:
@@ -168,8 +209,9 @@ def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "plugins":
         sys.exit(plugins_command(sys.argv[2:]))
     precheck(sys.argv[1:], "fancy123")
-    run_hydra_app("config", _run_task, "fancy123")
+    guard_interrupt(lambda: run_hydra_app("config", _run_task, "fancy123"), "fancy123")
 
 
 if __name__ == "__main__":
-    main()
+    from .entrypoints import fancy123
+    fancy123()

@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE_OBJECT = REPO_ROOT / "examples" / "gso" / "My_First_Rolling_Lion"
+if not EXAMPLE_OBJECT.exists():  # a non-editable install: pyproject's data-files put it under the prefix
+    EXAMPLE_OBJECT = Path(sys.prefix) / "share" / "fancy123" / "examples" / "gso" / "My_First_Rolling_Lion"
 
 
 def _shared_default(sub: str) -> Path | None:

@@ -8,8 +8,10 @@ run with one line (:class:`fancy123.config.ConfigError`) before the backbone sta
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +23,7 @@ from omegaconf import DictConfig
 from .components import RunResult, StageContext
 from .conf.run import RunConfig
 from .config import ConfigError, as_dict, validate
+from .io.rundir import RunDir
 from .registry import Component, PluginError, Registry, build_registry, get_plugin_manager
 from .state import InputError, StageRecord, State
 
@@ -125,19 +128,57 @@ def plan_run(cfg: DictConfig, registry: Registry | None = None, extra_sections: 
     return RunPlan(cfg, settings, (bb, bb_cfg), (rend, rend_cfg), enhancers)
 
 
+# Settings that name files or folders the run reads, and what each must be.
+PATH_SETTINGS = {"input": "file", "mesh": "file", "views": "file or folder", "object": "folder",
+                 "input_background_model": "file"}
+
+
+def input_paths(plan: RunPlan) -> list[tuple[str, str, str]]:
+    """(key, path, kind) of every set path setting: the top level's and the backbone's."""
+    out = []
+    for section, node in (("", plan.settings), ("backbone", plan.backbone[1])):
+        for name, kind in PATH_SETTINGS.items():
+            if isinstance(node, DictConfig):
+                try:
+                    value = node.get(name)
+                except Exception:  # a required value nobody set: no file
+                    value = None
+            else:
+                value = getattr(node, name, None)
+            if isinstance(value, str) and value:
+                out.append((f"{section}.{name}" if section else name, value, kind))
+    return out
+
+
+def check_input_paths(plan: RunPlan) -> None:
+    """Every path setting names an existing, readable file (or folder) — checked before the
+    backbone runs; InputError naming the key otherwise."""
+    for key, value, kind in input_paths(plan):
+        p = Path(value)
+        if not p.exists():
+            raise InputError(f"{key}={value}: {'folder' if kind == 'folder' else 'file'} not found")
+        if kind == "file" and p.is_dir():
+            raise InputError(f"{key}={value}: is a folder, not a file")
+        if kind == "folder" and not p.is_dir():
+            raise InputError(f"{key}={value}: is a file, not a folder")
+        try:
+            if p.is_dir():
+                os.listdir(p)
+            else:
+                with open(p, "rb") as fh:
+                    fh.read(1)
+        except OSError as exc:
+            raise InputError(f"{key}={value}: cannot read it ({exc.strerror or exc})") from None
+    for node in (plan.settings, plan.backbone[1]):
+        method = None if isinstance(node, DictConfig) else getattr(node, "input_background_removal", None)
+        if method:
+            from .io.segmentation import model_path
+            model_path(method, getattr(node, "input_background_model", None))
+
+
 def _input_files(plan: RunPlan) -> tuple[str, ...]:
-    """Resolved paths of the files the run reads (artifact writers refuse to replace them)."""
-    bb_cfg = plan.backbone[1]
-    paths = [plan.settings.input]
-    for key in ("mesh", "views"):
-        if isinstance(bb_cfg, DictConfig):
-            try:
-                paths.append(bb_cfg.get(key))
-            except Exception:  # a required value nobody set: no file
-                pass
-        else:
-            paths.append(getattr(bb_cfg, key, None))
-    return tuple(str(Path(p).resolve()) for p in paths if isinstance(p, str) and p)
+    """Resolved paths of the files and folders the run reads (nothing may overwrite them)."""
+    return tuple(dict.fromkeys(str(Path(v).resolve()) for _, v, _ in input_paths(plan)))
 
 
 def make_context(plan: RunPlan, out_dir: Path | None) -> StageContext:
@@ -164,18 +205,33 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | str | None = None, registry: R
     pm = get_plugin_manager()
     registry = registry or build_registry(pm)
     plan = plan_run(cfg, registry, extra_sections)
+    check_input_paths(plan)
     out_dir = Path(out_dir) if out_dir else None
     torch.manual_seed(plan.settings.seed)
     ctx = make_context(plan, out_dir)
-    pm.hook.fancy123_run_start(cfg=cfg, ctx=ctx)
+    run_dir = RunDir(out_dir, ctx.inputs) if out_dir is not None else None
+    if run_dir is not None:
+        run_dir.check()
+        run_dir.prepare()
+    with run_dir.recording() if run_dir is not None else contextlib.nullcontext():
+        try:
+            return _run_stages(plan, ctx, pm, on_stage)
+        except BaseException:  # an error or Ctrl-C: a run that did not finish leaves no outputs
+            if run_dir is not None:
+                run_dir.discard()
+            raise
 
+
+def _run_stages(plan: RunPlan, ctx: StageContext, pm, on_stage) -> RunResult:
+    pm.hook.fancy123_run_start(cfg=plan.cfg, ctx=ctx)
     backbone, backbone_cfg = plan.backbone
     pm.hook.fancy123_before_stage(stage="backbone", index=0, state=None, ctx=ctx)
+    log.info("stage 0 backbone: started")
     t0 = time.perf_counter()
     result = backbone.obj(backbone_cfg, ctx)
     if not isinstance(result, RunResult):
         raise PluginError(f"backbone {backbone.name!r} returned {type(result).__name__}, not RunResult")
-    result = dataclasses.replace(result, run_dir=out_dir)
+    result = dataclasses.replace(result, run_dir=ctx.out_dir)
     state = result.state
     state.mesh.validate(f"mesh from backbone {backbone.name!r}")
     _finish_stage("backbone", 0, state, time.perf_counter() - t0, ctx, pm, result, on_stage)
@@ -183,6 +239,7 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | str | None = None, registry: R
     for index, (name, comp, comp_cfg) in enumerate(plan.enhancers, start=1):
         ctx.stage_index = index
         pm.hook.fancy123_before_stage(stage=name, index=index, state=state, ctx=ctx)
+        log.info("stage %d %s: started", index, name)
         t0 = time.perf_counter()
         new_state = comp.obj(state, comp_cfg, ctx)
         if not isinstance(new_state, State):

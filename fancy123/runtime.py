@@ -1,7 +1,7 @@
 """Process-wide tuning for small CPUs. The command-line entry points apply it; the library never
 does: ``import fancy123`` changes no setting of the process that imports it.
 
-Two settings, both only about speed (results are identical with or without them):
+Three settings, all only about speed and where files go (results are identical with or without them):
 
 * **OpenMP wait policy** (``OMP_WAIT_POLICY=PASSIVE`` unless already set). torch and numba each
   bring an OpenMP runtime; with the default (active) policy their idle threads spin and starve
@@ -18,16 +18,28 @@ Two settings, both only about speed (results are identical with or without them)
   handing it back. ``FANCY123_MALLOC_TUNING=0`` opts out (e.g. in a long-lived service that must
   release memory, or with jemalloc/tcmalloc preloaded).
 
+* **numba's cache** (:func:`numba_cache_dir`). The CPU kernels are compiled with
+  ``cache=True``; by default numba writes its cache beside the sources, i.e. into the
+  installed package. The entry points send it to a per-user directory,
+  ``$XDG_CACHE_HOME/fancy123/numba`` (``~/.cache/fancy123/numba``), unless
+  ``NUMBA_CACHE_DIR`` is already set; where that directory cannot be written, a temporary one
+  that is deleted at exit (caching off in effect). numba reads the variable when it loads, so
+  this must also run before numba is imported.
+
 Scripts and notebooks that want the same speed call :func:`tune_process` first, before
 anything imports torch.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import ctypes.util
 import os
+import shutil
 import sys
+import tempfile
 import warnings
+from pathlib import Path
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
@@ -55,9 +67,44 @@ def tune_malloc() -> bool:
     return ok
 
 
+def _writable_dir(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".probe.", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+        return True
+    except OSError:
+        return False
+
+
+def user_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/fancy123`` or ``~/.cache/fancy123``."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "fancy123"
+
+
+def numba_cache_dir() -> str | None:
+    """Set ``NUMBA_CACHE_DIR`` to the per-user cache (or a temporary directory deleted at exit
+    when that is not writable) unless the user set it or numba is already loaded; returns the
+    directory numba will use (None: left to numba)."""
+    if "NUMBA_CACHE_DIR" in os.environ:
+        return os.environ["NUMBA_CACHE_DIR"]
+    if "numba" in sys.modules:
+        warnings.warn("fancy123.runtime.tune_process() was called after numba was imported; its cache "
+                      "directory is left as is (call it first)", RuntimeWarning, stacklevel=3)
+        return None
+    target = user_cache_dir() / "numba"
+    if not _writable_dir(target):
+        target = Path(tempfile.mkdtemp(prefix="fancy123-numba-"))
+        atexit.register(shutil.rmtree, target, ignore_errors=True)
+    os.environ["NUMBA_CACHE_DIR"] = str(target)
+    return str(target)
+
+
 def tune_process() -> None:
-    """Apply both settings: the passive OpenMP wait policy (if torch is not loaded yet and the
-    user set none) and :func:`tune_malloc`. Safe to call more than once."""
+    """Apply the three settings: the passive OpenMP wait policy (if torch is not loaded yet and
+    the user set none), :func:`tune_malloc` and :func:`numba_cache_dir`. Safe to call more than once."""
     if "OMP_WAIT_POLICY" not in os.environ:
         if "torch" in sys.modules:
             warnings.warn("fancy123.runtime.tune_process() was called after torch was imported; the "
@@ -65,3 +112,4 @@ def tune_process() -> None:
         else:
             os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
     tune_malloc()
+    numba_cache_dir()

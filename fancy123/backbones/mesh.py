@@ -42,7 +42,8 @@ def mesh_backbone(cfg: MeshBackboneConfig | Mapping, ctx: StageContext) -> RunRe
     if not cfg.input:
         raise InputError("backbone=mesh needs input=IMAGE (the RGBA picture the mesh was made from)")
     image = load_input_image(cfg.input, res=cfg.input_res, foreground_ratio=conv.foreground_ratio,
-                             background_removal=cfg.input_background_removal)
+                             background_removal=cfg.input_background_removal,
+                             background_model=cfg.input_background_model)
     if mesh.vertex_colors is None and mesh.texture is None:
         mesh = mesh.with_(vertex_colors=torch.full_like(mesh.vertices, 0.7))
     state = State(input_image=image, mesh=mesh, convention=conv.name, views=views)

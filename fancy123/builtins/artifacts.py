@@ -1,5 +1,7 @@
 """Writes a run's files through the lifecycle hooks: each stage's mesh, the final mesh and
-``report.png``. Every file is written atomically, so a crash leaves no complete-looking mesh."""
+``report.png``. Every file is written atomically, so a crash leaves no complete-looking mesh;
+the pipeline's run directory (:class:`fancy123.io.rundir.RunDir`) lists them in its manifest
+and refuses any that would replace an input."""
 from __future__ import annotations
 
 import logging
@@ -9,20 +11,12 @@ from ..hookspecs import hookimpl
 log = logging.getLogger(__name__)
 
 
-def _not_an_input(path, ctx):
-    """``path``, unless it is one of the run's input files (then an InputError)."""
-    from ..state import InputError
-    if str(path.resolve()) in ctx.inputs:
-        raise InputError(f"{path}: refusing to overwrite an input file; choose another hydra.run.dir")
-    return path
-
-
 @hookimpl
 def fancy123_after_stage(stage, index, state, record, ctx):
     if ctx.out_dir is None or not ctx.output.stages:
         return
     from ..io.mesh import save_mesh
-    save_mesh(record.mesh, _not_an_input(ctx.stage_path(stage, ".glb"), ctx))
+    save_mesh(record.mesh, ctx.stage_path(stage, ".glb"))
 
 
 @hookimpl
@@ -31,12 +25,12 @@ def fancy123_run_end(state, ctx):
         return
     from ..io.atomic import atomic_write
     from ..io.mesh import save_mesh
-    path = save_mesh(state.mesh, _not_an_input(ctx.out_dir / "mesh.glb", ctx))
+    path = save_mesh(state.mesh, ctx.out_dir / "mesh.glb")
     log.info("final mesh: %s", path)
     if ctx.output.report:
         from ..report import make_report
         image = make_report(state, state.history, res=ctx.output.report_res, renderer=ctx.renderer)
-        with atomic_write(_not_an_input(ctx.out_dir / "report.png", ctx)) as tmp:
+        with atomic_write(ctx.out_dir / "report.png") as tmp:
             image.save(tmp, format="PNG")
         log.info("report: %s", ctx.out_dir / "report.png")
 

@@ -18,3 +18,7 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  job_logging:
+    handlers:
+      file:
+        mode: w    # cli.log holds this run's log only (Hydra's default appends forever)

@@ -24,8 +24,11 @@ class RunConfig:
 
     input: str | None = param(None, "the input picture (RGBA PNG); backbones that need one read it")
     input_res: int = param(512, "side of the recentred input image (pixels)", ge=16)
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
+    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg (a u2net-format "
+                                                       "ONNX model run by onnxruntime; never downloaded)",
                                                  choices=["rembg"])
+    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache "
+                                                     "($U2NET_HOME or ~/.u2net)/u2net.onnx")
     device: str = param("auto", "torch device of the run", pattern=r"auto|cpu|cuda(:\d+)?",
                         accepts="one of auto, cpu, cuda, cuda:N")
     seed: int = param(0, "seed of torch (and of the simulated backbone's defects)", ge=0)

@@ -6,14 +6,23 @@ import os
 import tempfile
 from pathlib import Path
 
+from . import rundir
+
 
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike):
     """Yield a temporary path next to ``path``; rename it over ``path`` only if the block
-    succeeds, so a crash never leaves a half-written file that looks complete."""
+    succeeds, so a crash never leaves a half-written file that looks complete.
+
+    The temporary file is ``.<stem>.<random><suffix>.part``; the next run into the directory
+    removes those an interrupted write left (:class:`fancy123.io.rundir.RunDir`). During a run,
+    the path is refused when it is one of the run's inputs and recorded in the run's manifest."""
     path = Path(path)
+    run = rundir.active()
+    if run is not None:
+        run.guard(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix + ".part", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix + rundir.PART_SUFFIX, dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
@@ -25,3 +34,5 @@ def atomic_write(path: str | os.PathLike):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    if run is not None:
+        run.record(path)

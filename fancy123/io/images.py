@@ -5,6 +5,7 @@ straight (not premultiplied) alpha.
 """
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -17,20 +18,42 @@ from ..conventions import Convention
 from ..state import InputError
 from .atomic import atomic_write
 
+log = logging.getLogger(__name__)
 
-def read_image(path: str | os.PathLike) -> torch.Tensor:
-    """(H, W, 3 or 4) float in [0, 1]; InputError for a missing or unreadable file."""
+MIN_TILE_PX = 16  # smallest MV tile side accepted (the settings' view sizes have the same floor)
+# The border of a tile composited on the convention's background: a pixel is background when
+# no channel differs by more than BACKGROUND_TOL; below BORDER_REFUSE of the border that is
+# the wrong convention (refused), below BORDER_WARN it may be (a warning).
+BACKGROUND_TOL = 0.08
+BORDER_REFUSE = 0.5
+BORDER_WARN = 0.9
+
+
+def open_image(path: str | os.PathLike) -> Image.Image:
+    """The decoded picture as a PIL image in RGB or RGBA (uint8); InputError for a missing or
+    unreadable file."""
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: image not found")
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not an image")
     try:
         with Image.open(path) as im:
             im.load()
-            has_alpha = im.mode in ("RGBA", "LA") or (im.mode == "P" and "transparency" in im.info)
-            arr = np.asarray(im.convert("RGBA" if has_alpha else "RGB"), dtype=np.float32) / 255.0
+            has_alpha = im.mode in ("RGBA", "LA", "PA") or (im.mode == "P" and "transparency" in im.info)
+            return im.convert("RGBA" if has_alpha else "RGB")
     except Exception as exc:
-        raise InputError(f"{path}: cannot read image ({exc})") from None
-    return torch.from_numpy(arr.copy())
+        raise InputError(f"{path}: cannot read image ({type(exc).__name__}: {exc})") from None
+
+
+def to_tensor(im: Image.Image) -> torch.Tensor:
+    """A uint8 PIL image as (H, W, C) float32 in [0, 1]."""
+    return torch.from_numpy(np.asarray(im, dtype=np.uint8).copy()).to(torch.float32).div_(255.0)
+
+
+def read_image(path: str | os.PathLike) -> torch.Tensor:
+    """(H, W, 3 or 4) float in [0, 1]; InputError for a missing or unreadable file."""
+    return to_tensor(open_image(path))
 
 
 def save_image(image: torch.Tensor, path: str | os.PathLike) -> Path:
@@ -41,24 +64,52 @@ def save_image(image: torch.Tensor, path: str | os.PathLike) -> Path:
     return Path(path)
 
 
-def remove_background(rgb: torch.Tensor, model: str | None, source: str) -> torch.Tensor:
-    """RGB (H, W, 3) -> RGBA with a background-removal model; only when one is configured."""
+def remove_background(rgb: Image.Image, model: str | None, source: str, model_file: str | None = None) -> Image.Image:
+    """RGB -> RGBA with a background-removal model (:mod:`fancy123.io.segmentation`); only
+    when one is configured, and never downloading one."""
     if not model:
         raise InputError(f"{source}: the image has no alpha channel. Give an RGBA PNG with a transparent "
-                         f"background, or set input_background_removal=rembg (pip install rembg, with its "
-                         f"u2net model in ~/.u2net)")
-    if model != "rembg":
-        raise InputError(f"{source}: unknown background-removal model {model!r} (supported: rembg)")
-    try:
-        import rembg  # optional; runs its ONNX model through onnxruntime
-    except ImportError:
-        raise InputError(f"{source}: input_background_removal=rembg needs `pip install rembg`") from None
-    arr = (rgb.numpy() * 255 + 0.5).astype(np.uint8)
-    try:
-        out = rembg.remove(Image.fromarray(arr))
-    except Exception as exc:  # the model file is missing offline, for example
-        raise InputError(f"{source}: background removal failed ({exc})") from None
-    return torch.from_numpy(np.asarray(out.convert("RGBA"), dtype=np.float32) / 255.0)
+                         f"background, or set input_background_removal=rembg (with its u2net.onnx model "
+                         f"in ~/.u2net, or input_background_model=PATH)")
+    from .segmentation import segment
+    return segment(rgb, model, source, model_file)
+
+
+# A picture is reduced in integer steps until the object spans at most this many times the
+# pixels it gets in the recentred image (the bilinear resampling of recenter then has 2x
+# oversampling at least). Decoding stays uint8 until then: no full-size float copy.
+OVERSAMPLING = 2
+
+
+def shrink_for(im: Image.Image, res: int, foreground_ratio: float, source: str) -> Image.Image:
+    """Crop ``im`` (uint8 RGBA) to the square :func:`recenter` will sample and reduce it by the
+    largest integer factor that keeps :data:`OVERSAMPLING`; InputError for an empty alpha."""
+    bbox = im.getchannel("A").point(lambda a: 255 if a > 127 else 0).getbbox()
+    if bbox is None:
+        raise InputError(f"{source}: the alpha channel is empty (no foreground pixel)")
+    x0, y0, x1, y1 = bbox
+    side = max(x1 - x0, y1 - y0) / foreground_ratio
+    cx, cy, half = (x0 + x1) / 2, (y0 + y1) / 2, side / 2 + 2
+    box = (max(0, int(cx - half)), max(0, int(cy - half)), min(im.width, int(cx + half) + 1),
+           min(im.height, int(cy + half) + 1))
+    if box != (0, 0, im.width, im.height):
+        im = im.crop(box)
+    factor = int(side // (OVERSAMPLING * res))
+    return im.reduce(factor) if factor >= 2 else im
+
+
+def load_input_image(path: str | os.PathLike, res: int = 512, foreground_ratio: float = 0.85,
+                     background_removal: str | None = None, recentre: bool = True,
+                     background_model: str | None = None) -> torch.Tensor:
+    """The user's picture as (res, res, 4) RGBA, recentred like the backbones do.
+
+    Large pictures are cropped and reduced while still uint8 (:func:`shrink_for`)."""
+    im = open_image(path)
+    if im.mode == "RGB":
+        im = remove_background(im, background_removal, str(path), background_model)
+    if not recentre:
+        return to_tensor(im)
+    return recenter(to_tensor(shrink_for(im, res, foreground_ratio, str(path))), foreground_ratio, res, str(path))
 
 
 def recenter(rgba: torch.Tensor, foreground_ratio: float = 0.85, res: int = 512, source: str = "image") -> torch.Tensor:
@@ -83,17 +134,6 @@ def recenter(rgba: torch.Tensor, foreground_ratio: float = 0.85, res: int = 512,
     out = F.grid_sample(premul, grid, mode="bilinear", padding_mode="zeros", align_corners=False)[0].permute(1, 2, 0)
     a = out[..., 3:]
     return torch.cat([torch.where(a > 1e-6, out[..., :3] / a.clamp_min(1e-6), 0.0), a], -1).clamp(0, 1)
-
-
-def load_input_image(path: str | os.PathLike, res: int = 512, foreground_ratio: float = 0.85,
-                     background_removal: str | None = None, recentre: bool = True) -> torch.Tensor:
-    """The user's picture as (res, res, 4) RGBA, recentred like the backbones do."""
-    img = read_image(path)
-    if img.shape[-1] == 3:
-        img = remove_background(img, background_removal, str(path))
-    if not torch.isfinite(img).all():
-        raise InputError(f"{path}: image has non-finite values")
-    return recenter(img, foreground_ratio, res, str(path)) if recentre else img
 
 
 def split_grid(image: torch.Tensor, rows: int, cols: int) -> torch.Tensor:
@@ -130,11 +170,13 @@ def load_mv_views(path: str | os.PathLike, conv: Convention) -> torch.Tensor:
         if len(files) != conv.num_views:
             raise InputError(f"{path}: holds {len(files)} view images but convention {conv.name!r} has "
                              f"{conv.num_views} views")
-        tiles = [read_image(f) for f in files]
+        tiles = [_opaque_as_rgb(read_image(f)) for f in files]
         sizes = {tuple(t.shape[:2]) for t in tiles}
         if len(sizes) != 1:
             raise InputError(f"{path}: view images have different sizes {sorted(sizes)}")
-        tiles = torch.stack([_with_alpha(t, conv) for t in tiles])
+        if len({t.shape[-1] for t in tiles}) != 1:
+            raise InputError(f"{path}: some view images have an alpha channel and some have none")
+        raw = torch.stack(tiles)
     else:
         if conv.grid is None:
             raise InputError(f"convention {conv.name!r} has no saved grid layout; give a folder of "
@@ -145,13 +187,46 @@ def load_mv_views(path: str | os.PathLike, conv: Convention) -> torch.Tensor:
             want = f"{cols * conv.view_res} wide x {rows * conv.view_res} high"
             raise InputError(f"{path}: MV grid is {img.shape[1]} wide x {img.shape[0]} high; convention "
                              f"{conv.name!r} expects {rows} rows x {cols} columns of square tiles ({want})")
-        tiles = split_grid(_with_alpha(img, conv), rows, cols)
-    if tiles.shape[1] != tiles.shape[2]:
-        raise InputError(f"{path}: view images must be square, got {tiles.shape[2]} x {tiles.shape[1]}")
+        raw = split_grid(_opaque_as_rgb(img), rows, cols)
+    if raw.shape[1] != raw.shape[2]:
+        raise InputError(f"{path}: view images must be square, got {raw.shape[2]} x {raw.shape[1]}")
+    if raw.shape[1] < MIN_TILE_PX:
+        raise InputError(f"{path}: MV tiles are {raw.shape[2]} x {raw.shape[1]} px; the smallest accepted is "
+                         f"{MIN_TILE_PX} x {MIN_TILE_PX} (convention {conv.name!r} writes {conv.view_res} px tiles)")
+    if raw.shape[-1] == 3:
+        _check_border(raw, conv, path)
+        tiles = torch.cat([raw, alpha_from_background(raw, conv.background)[..., None]], -1)
+    else:
+        tiles = raw
+    empty = [i for i in range(len(tiles)) if not bool((tiles[i, ..., 3] > 0.5).any())]
+    if empty:
+        what = "transparent" if raw.shape[-1] == 4 else f"the background {tuple(conv.background)}"
+        raise InputError(f"{path}: view(s) {', '.join(map(str, empty))} of {len(tiles)} have no foreground "
+                         f"(every pixel is {what})")
     return tiles
 
 
-def _with_alpha(img: torch.Tensor, conv: Convention) -> torch.Tensor:
-    if img.shape[-1] == 4:
-        return img
-    return torch.cat([img, alpha_from_background(img, conv.background)[..., None]], -1)
+def _opaque_as_rgb(img: torch.Tensor) -> torch.Tensor:
+    """An RGBA image whose alpha is opaque everywhere carries no mask: its RGB (the alpha then
+    comes from the convention's background, as for RGB files)."""
+    if img.shape[-1] == 4 and bool((img[..., 3] >= 1.0).all()):
+        return img[..., :3]
+    return img
+
+
+def _check_border(tiles: torch.Tensor, conv: Convention, path: Path) -> None:
+    """The outer 2-px ring of RGB tiles (N, h, w, 3) should be the convention's background:
+    InputError when most of it is not, a warning when a noticeable part is not."""
+    ring = torch.ones(tiles.shape[1:3], dtype=torch.bool)
+    ring[2:-2, 2:-2] = False
+    border = tiles[:, ring]  # (N, P, 3)
+    near = (border - border.new_tensor(conv.background)).abs().amax(-1) <= BACKGROUND_TOL
+    frac = float(near.float().mean())
+    if frac < BORDER_REFUSE:
+        seen = tuple(round(float(c), 2) for c in border[~near].median(0).values)
+        raise InputError(f"{path}: the MV tiles' border is {seen}, not convention {conv.name!r}'s background "
+                         f"{tuple(conv.background)} ({100 * frac:.0f}% of border pixels match); "
+                         f"set backbone.convention to the backbone that wrote it, or give RGBA views")
+    if frac < BORDER_WARN:
+        log.warning("%s: only %.0f%% of the MV tiles' border is convention %r's background %s; the "
+                    "foreground masks may be wrong", path, 100 * frac, conv.name, tuple(conv.background))

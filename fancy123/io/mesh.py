@@ -1,7 +1,10 @@
 """Mesh files: OBJ/GLB/GLTF/PLY in, GLB/OBJ/PLY out (through trimesh), written atomically."""
 from __future__ import annotations
 
+import io
+import logging
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +14,8 @@ from PIL import Image
 
 from ..state import InputError, Mesh
 from .atomic import atomic_write
+
+log = logging.getLogger(__name__)
 
 MESH_SUFFIXES = {".obj", ".glb", ".gltf", ".ply", ".off", ".stl"}
 
@@ -23,31 +28,134 @@ def _texture_fallback(path: Path) -> Path | None:
     return None
 
 
+def decode_text(data: bytes, path: Path) -> str:
+    """OBJ/MTL text in any encoding: UTF-8 (with or without BOM), else Latin-1, which maps every
+    byte to a character (comments and names may be in any 8-bit encoding; numbers are ASCII)."""
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        log.info("%s: not UTF-8; read as Latin-1", path)
+        return data.decode("latin-1")
+
+
+class _TextResolver(trimesh.resolvers.FilePathResolver):
+    """Side files of an OBJ as trimesh expects them: .mtl text re-encoded as UTF-8."""
+
+    def get(self, name):
+        data = super().get(name)
+        if str(name).lower().endswith(".mtl") and isinstance(data, bytes):
+            return decode_text(data, Path(name)).encode("utf-8")
+        return data
+
+
+_FACE_LINE = re.compile(r"^[ \t]*f[ \t]+(.*)$", re.M)
+_ZERO_INDEX = re.compile(r"(?:^|\s)[+]?0+(?=/|\s|$)")
+_MTLLIB = re.compile(r"^[ \t]*mtllib[ \t]+(.+?)[ \t]*$", re.M)
+_MAP_KD = re.compile(r"^[ \t]*map_Kd[ \t]+(?:-\S+(?:[ \t]+[-\d.]+)*[ \t]+)*(.+?)[ \t]*$", re.M)
+
+
+def _check_obj_text(text: str, path: Path) -> None:
+    """One-based indices and readable textures: InputError naming the line or the texture."""
+    for m in _FACE_LINE.finditer(text):
+        if _ZERO_INDEX.search(m.group(1)):
+            line = text.count("\n", 0, m.start()) + 1
+            raise InputError(f"{path}: line {line}: face index 0; OBJ indices are one-based (1 is the first "
+                             f"vertex, -1 the last), so this file was written zero-based: add 1 to every index")
+    for lib in _MTLLIB.findall(text):
+        mtl = path.parent / lib
+        if not mtl.is_file():
+            continue
+        for tex_name in _MAP_KD.findall(decode_text(mtl.read_bytes(), mtl)):
+            tex = mtl.parent / tex_name.replace("\\", "/")
+            if not tex.is_file():
+                continue  # a missing map: the fallback beside the OBJ, or the error after loading
+            try:
+                with Image.open(tex) as im:
+                    im.load()
+            except Exception as exc:
+                raise InputError(f"{tex}: the texture of {path.name} ({mtl.name}: map_Kd) cannot be read "
+                                 f"({type(exc).__name__}: {exc}); re-export the texture or fix map_Kd") from None
+
+
+def _load_obj(path: Path):
+    text = decode_text(path.read_bytes(), path)
+    _check_obj_text(text, path)
+    return trimesh.load(io.BytesIO(text.encode("utf-8")), file_type="obj", resolver=_TextResolver(path),
+                        process=False, maintain_order=True)
+
+
 def load_mesh(path: str | os.PathLike, device=None) -> Mesh:
     """Read a triangle mesh with its vertex colours or UV texture.
 
-    Raises InputError with the file name for a missing, unreadable, empty or invalid mesh.
+    Raises InputError with the file name for a missing, unreadable, empty or invalid mesh
+    (OBJ: also zero-based indices and unreadable textures). OBJ text may be in any encoding.
+    A scene of several parts is merged (:func:`merge_parts`).
     Colours are returned in [0, 1]; UV origin bottom-left; texture row 0 at the top.
     """
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: mesh file not found")
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a mesh file")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"{path}: unsupported mesh format {path.suffix!r} (use one of {sorted(MESH_SUFFIXES)})")
     try:
-        loaded = trimesh.load(path, process=False, maintain_order=True)
+        if path.suffix.lower() == ".obj":
+            loaded = _load_obj(path)
+        else:
+            loaded = trimesh.load(path, process=False, maintain_order=True)
+    except InputError:
+        raise
     except Exception as exc:  # trimesh raises many exception types for corrupt files
         raise InputError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
     if isinstance(loaded, trimesh.Scene):
-        geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
+        geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh) and len(g.faces)] \
+            if loaded.geometry else []
         if not geoms:
             raise InputError(f"{path}: the file holds no triangle mesh")
-        loaded = geoms[0] if len(geoms) == 1 else trimesh.util.concatenate(geoms)
+        loaded = geoms[0] if len(geoms) == 1 else merge_parts(geoms, path)
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-        raise InputError(f"{path}: the file holds no triangles")
+        raise InputError(f"{path}: the file holds no triangles (is it a mesh file?)")
     mesh = _from_trimesh(loaded, path, device)
     mesh.validate(str(path))
     return mesh
+
+
+def _colour_kind(tm: trimesh.Trimesh) -> str:
+    visual = tm.visual
+    if isinstance(visual, trimesh.visual.TextureVisuals) and visual.uv is not None:
+        return "texture"
+    if isinstance(visual, trimesh.visual.ColorVisuals) and visual.kind in ("vertex", "face"):
+        return "colour"
+    return "none"
+
+
+DEFAULT_GREY = 178  # uncoloured parts of a mixed scene: the mesh backbone's default grey (0.7)
+
+
+def merge_parts(parts: list[trimesh.Trimesh], path: Path) -> trimesh.Trimesh:
+    """One mesh from a scene's parts without losing colour: parts of one kind are concatenated
+    as they are; a mix of textured and vertex/face-coloured (or uncoloured) parts becomes vertex
+    colours, textures sampled at each vertex's UV (a warning says so)."""
+    kinds = {_colour_kind(p) for p in parts}
+    if len(kinds) == 1:
+        return trimesh.util.concatenate(parts)
+    log.warning("%s: parts with textures and parts with vertex colours; merged as vertex colours "
+                "(textures sampled at the vertices)", path)
+    coloured = []
+    for part in parts:
+        kind = _colour_kind(part)
+        if kind == "texture":
+            rgba = np.asarray(part.visual.to_color().vertex_colors, np.uint8)
+        elif kind == "colour":
+            rgba = np.asarray(part.visual.vertex_colors, np.uint8)
+        else:
+            rgba = np.full((len(part.vertices), 4), DEFAULT_GREY, np.uint8)
+            rgba[:, 3] = 255
+        copy = trimesh.Trimesh(part.vertices, part.faces, process=False)
+        copy.visual = trimesh.visual.ColorVisuals(copy, vertex_colors=rgba)
+        coloured.append(copy)
+    return trimesh.util.concatenate(coloured)
 
 
 def _from_trimesh(tm: trimesh.Trimesh, path: Path, device) -> Mesh:

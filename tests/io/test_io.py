@@ -86,11 +86,15 @@ def test_grid_split_merge_roundtrip():
 def test_instantmesh_grid_layout_and_wrong_size(tmp_path):
     conv = get_convention("instantmesh")
     rgb = np.full((960, 640, 3), 255, np.uint8)
-    rgb[320 + 100:320 + 200, 320 + 100:320 + 200] = (200, 30, 30)  # an object in tile 3 (row 1, col 1)
+    for r in range(3):
+        for c in range(2):  # an object in every tile, at a place that names the tile
+            y, x = r * 320 + 40 + 40 * (2 * r + c), c * 320 + 100
+            rgb[y:y + 30, x:x + 30] = (200, 30, 30)
     Image.fromarray(rgb).save(tmp_path / "grid.png")
     views = load_mv_views(tmp_path / "grid.png", conv)
     assert views.shape == (6, 320, 320, 4)
-    assert views[3, 150, 150, 3] == 1 and views[3, 10, 10, 3] == 0 and views[0, ..., 3].max() == 0
+    # row-major tiles: tile 3 is row 1, column 1, its object 3 * 40 px below tile 0's
+    assert views[3, 40 + 120 + 15, 115, 3] == 1 and views[3, 40 + 15, 115, 3] == 0 and views[0, 55, 115, 3] == 1
     Image.fromarray(rgb[:900]).save(tmp_path / "short.png")
     with pytest.raises(InputError, match="640 wide x 960 high"):
         load_mv_views(tmp_path / "short.png", conv)

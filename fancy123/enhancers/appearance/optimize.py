@@ -13,7 +13,7 @@ import torch
 from tqdm import tqdm
 
 from ...config import validate
-from ...state import Mesh, Views
+from ...state import InputError, Mesh, Views
 from . import losses
 from .config import AppearanceConfig
 from .field import warp
@@ -58,6 +58,9 @@ def run(samples: Samples, cfg: AppearanceConfig, num_views: int,
         terms = losses.terms(samples, fields)
         loss = losses.total(terms, cfg)
         value = float(loss.detach())
+        if not math.isfinite(value):  # stop before a NaN field reaches grid_sample's backward
+            raise InputError(f"enhancers.appearance: the loss is {value} at iteration {it}; lower "
+                             f"enhancers.appearance.lr (now {cfg.lr:g}) or the loss weights")
         history.append(value)
         if value < best[0]:
             best = (value, it, fields.detach().clone(), {k: float(v.detach()) for k, v in terms.items()})
@@ -66,6 +69,9 @@ def run(samples: Samples, cfg: AppearanceConfig, num_views: int,
         optim.zero_grad(set_to_none=True)
         loss.backward()
         optim.step()
+        if not bool(torch.isfinite(fields).all()):
+            raise InputError(f"enhancers.appearance: the offset fields are not finite after iteration {it}; "
+                             f"lower enhancers.appearance.lr (now {cfg.lr:g})")
     return best[2], history, best[1], best[3]
 
 
