@@ -81,9 +81,12 @@ def remove_background(rgb: Image.Image, model: str | None, source: str, model_fi
 OVERSAMPLING = 2
 
 
-def shrink_for(im: Image.Image, res: int, foreground_ratio: float, source: str) -> Image.Image:
+def shrink_for(im: Image.Image, res: int, foreground_ratio: float,
+               source: str) -> tuple[Image.Image, tuple[float, float, float, float]]:
     """Crop ``im`` (uint8 RGBA) to the square :func:`recenter` will sample and reduce it by the
-    largest integer factor that keeps :data:`OVERSAMPLING`; InputError for an empty alpha."""
+    largest integer factor that keeps :data:`OVERSAMPLING`. Returns the image and the alpha
+    bounding box (y0, y1, x0, x1) measured at full size, in the returned image's pixels (so
+    the recentring does not move by the reduction's rounding); InputError for an empty alpha."""
     bbox = im.getchannel("A").point(lambda a: 255 if a > 127 else 0).getbbox()
     if bbox is None:
         raise InputError(f"{source}: the alpha channel is empty (no foreground pixel)")
@@ -94,8 +97,11 @@ def shrink_for(im: Image.Image, res: int, foreground_ratio: float, source: str) 
            min(im.height, int(cy + half) + 1))
     if box != (0, 0, im.width, im.height):
         im = im.crop(box)
-    factor = int(side // (OVERSAMPLING * res))
-    return im.reduce(factor) if factor >= 2 else im
+    factor = max(1, int(side // (OVERSAMPLING * res)))
+    if factor >= 2:
+        im = im.reduce(factor)
+    bx, by = box[0], box[1]
+    return im, ((y0 - by) / factor, (y1 - by) / factor, (x0 - bx) / factor, (x1 - bx) / factor)
 
 
 def load_input_image(path: str | os.PathLike, res: int = 512, foreground_ratio: float = 0.85,
@@ -109,19 +115,24 @@ def load_input_image(path: str | os.PathLike, res: int = 512, foreground_ratio: 
         im = remove_background(im, background_removal, str(path), background_model)
     if not recentre:
         return to_tensor(im)
-    return recenter(to_tensor(shrink_for(im, res, foreground_ratio, str(path))), foreground_ratio, res, str(path))
+    small, bbox = shrink_for(im, res, foreground_ratio, str(path))
+    return recenter(to_tensor(small), foreground_ratio, res, str(path), bbox=bbox)
 
 
-def recenter(rgba: torch.Tensor, foreground_ratio: float = 0.85, res: int = 512, source: str = "image") -> torch.Tensor:
+def recenter(rgba: torch.Tensor, foreground_ratio: float = 0.85, res: int = 512, source: str = "image",
+             bbox: tuple[float, float, float, float] | None = None) -> torch.Tensor:
     """Crop a square around the alpha bounding box so the object spans ``foreground_ratio`` of
     the side, and resize to ``res`` (as InstantMesh/TripoSR preprocess their input).
 
-    rgba: (H, W, 4) float. Returns (res, res, 4); outside the original image is transparent."""
+    rgba: (H, W, 4) float. bbox: (y0, y1, x0, x1) in pixels, when already known (else that of
+    alpha > 0.5). Returns (res, res, 4); outside the original image is transparent."""
     alpha = rgba[..., 3]
-    ys, xs = torch.nonzero(alpha > 0.5, as_tuple=True)
-    if ys.numel() == 0:
-        raise InputError(f"{source}: the alpha channel is empty (no foreground pixel)")
-    y0, y1, x0, x1 = int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1
+    if bbox is None:
+        ys, xs = torch.nonzero(alpha > 0.5, as_tuple=True)
+        if ys.numel() == 0:
+            raise InputError(f"{source}: the alpha channel is empty (no foreground pixel)")
+        bbox = (int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1)
+    y0, y1, x0, x1 = bbox
     side = max(y1 - y0, x1 - x0) / foreground_ratio
     cy, cx = (y0 + y1) / 2, (x0 + x1) / 2
     # Sample the square [cx - side/2, cx + side/2] with bilinear interpolation (zeros outside).

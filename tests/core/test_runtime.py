@@ -49,3 +49,42 @@ def test_tune_process_after_torch_warns_and_leaves_the_policy():
             "    warnings.simplefilter('always'); r.tune_process()\n"
             "print(os.environ.get('OMP_WAIT_POLICY', '-'), len(w))\n")
     assert _python(code) == ["-", "1"]
+
+
+NUMBA_DIR = ("import os, fancy123.runtime as r; r.tune_process(); import numba\n"
+             "print(numba.config.CACHE_DIR, os.path.isdir(numba.config.CACHE_DIR))\n")
+
+
+def _env_without_numba_dir(**changes):
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env.update(changes)
+    return env
+
+
+def test_numba_cache_goes_to_a_per_user_directory(tmp_path):
+    out = subprocess.run([sys.executable, "-c", NUMBA_DIR], env=_env_without_numba_dir(XDG_CACHE_HOME=str(tmp_path)),
+                         capture_output=True, text=True, check=True).stdout.split()
+    assert out == [str(tmp_path / "fancy123" / "numba"), "True"]
+    # a user's own NUMBA_CACHE_DIR is kept
+    mine = str(tmp_path / "mine")
+    out = subprocess.run([sys.executable, "-c", NUMBA_DIR], env=_env_without_numba_dir(NUMBA_CACHE_DIR=mine),
+                         capture_output=True, text=True, check=True).stdout.split()
+    assert out[0] == mine
+
+
+def test_unwritable_cache_directory_means_a_temporary_cache_removed_at_exit(tmp_path):
+    blocker = tmp_path / "cache"
+    blocker.write_text("a file where the cache directory would go")
+    out = subprocess.run([sys.executable, "-c", NUMBA_DIR], env=_env_without_numba_dir(XDG_CACHE_HOME=str(blocker)),
+                         capture_output=True, text=True, check=True).stdout.split()
+    assert out[1] == "True" and "fancy123-numba-" in out[0] and not os.path.exists(out[0])
+
+
+def test_the_console_script_sets_the_cache_directory(tmp_path):
+    code = ("import os, sys; sys.argv = ['fancy123', 'plugins', '--json']\n"
+            "from fancy123.entrypoints import fancy123\n"
+            "try:\n    fancy123()\nexcept SystemExit:\n    pass\n"
+            "print(os.environ['NUMBA_CACHE_DIR'], file=sys.stderr)\n")
+    out = subprocess.run([sys.executable, "-c", code], env=_env_without_numba_dir(XDG_CACHE_HOME=str(tmp_path)),
+                         capture_output=True, text=True, check=True)
+    assert out.stderr.strip().splitlines()[-1] == str(tmp_path / "fancy123" / "numba")
