@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.fancy123-installed
 
-.PHONY: install demo test bench gpu-check clean
+.PHONY: install demo test install-check bench gpu-check clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -30,9 +30,21 @@ $(EXAMPLE_STAMP): $(STAMP) plugins/fancy123-example/pyproject.toml
 test: $(STAMP) $(EXAMPLE_STAMP)
 	$(PY) -m pytest -q -n 2
 
+# A non-editable install (`pip install .`) into a fresh venv finds its configs and the bundled
+# scan: it runs the demo from another directory (a temporary one, removed afterwards).
+install-check:
+	set -e; d=$$(mktemp -d /tmp/fancy123-install-check.XXXXXX); trap 'rm -rf "$$d"' EXIT; \
+	$(PYTHON) -m venv "$$d/venv"; \
+	"$$d/venv/bin/python" -m pip install -q "$(TORCH_SPEC)"; \
+	"$$d/venv/bin/python" -m pip install -q .; \
+	cd "$$d" && venv/bin/fancy123 hydra.run.dir=demo progress=false; \
+	test -s "$$d/demo/mesh.glb" && test -s "$$d/demo/report.png"; \
+	echo "install-check: a non-editable install ran the demo"
+
 bench: $(STAMP)
 	$(PY) -m pip install -q -e ".[bench]"
 	$(PY) benchmarks/renderer.py --json benchmarks/results/renderer.json
+	$(PY) benchmarks/memory.py --json benchmarks/results/memory.json
 
 # CUDA-path render tests and the renderer benchmark on CUDA (prints SKIP and exits 0 without a GPU).
 gpu-check: $(STAMP)
