@@ -122,7 +122,7 @@ def perturb_normals(rng: np.random.Generator, normals: torch.Tensor, rms_deg: fl
 
     A Gaussian-correlated random 3-vector field (correlation length ``corr_len`` of the side)
     is projected onto each normal's tangent plane and scaled per view so that the tilt angle
-    ``atan(|t|)`` has an RMS of ``rms_deg`` over the foreground; ``n' = normalize(n + |n| t)``.
+    ``atan(|t|)`` has an RMS of ``rms_deg`` over the foreground; ``n' = normalize(n + t)``.
     Per-pixel noise would average away in any loss; smooth noise biases whole regions, as
     predicted normals do. Background (zero) normals stay zero; 0 returns the input.
 
@@ -131,16 +131,13 @@ def perturb_normals(rng: np.random.Generator, normals: torch.Tensor, rms_deg: fl
         return normals
     n, h, w, _ = normals.shape
     noise = random_fourier_field(rng, n, 3, (h, w), corr_len=corr_len).to(normals)
-    length = normals.norm(dim=-1, keepdim=True)
-    unit = normals / length.clamp_min(1e-12)
-    tangent = noise - (noise * unit).sum(-1, keepdim=True) * unit
-    fg = (length[..., 0] > 0.5).to(normals)
-    tan_len = tangent.norm(dim=-1)
-    target = math.tan(math.radians(rms_deg))
+    fg = normals.square().sum(-1, keepdim=True) > 0.25
+    tangent = (noise - (noise * normals).sum(-1, keepdim=True) * normals) * fg
     # |t| is the tangent of the tilt; at a few degrees atan is linear to well under 1 %
-    rms = ((tan_len.square() * fg).sum((1, 2)) / fg.sum((1, 2)).clamp_min(1)).sqrt().clamp_min(1e-12)
-    tangent = tangent * (target / rms)[:, None, None, None]
-    return F.normalize(normals + length * tangent, dim=-1, eps=1e-12) * (length > 0).to(normals)
+    mean_sq = tangent.square().sum((1, 2, 3)) / fg.sum((1, 2, 3)).clamp_min(1)
+    tangent = tangent * (math.tan(math.radians(rms_deg)) / mean_sq.sqrt().clamp_min(1e-12))[:, None, None, None]
+    out = normals + tangent
+    return out * torch.rsqrt(out.square().sum(-1, keepdim=True).clamp_min(1e-24)) * fg
 
 
 # -- photometric inconsistency --------------------------------------------------------------------
