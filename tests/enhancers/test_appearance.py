@@ -13,7 +13,9 @@ from fancy123.enhancers.appearance.samples import Samples
 from fancy123.enhancers.unproject import unproject_enhancer
 from fancy123.state import InputError, State
 
-LOW = {"view_res": 128, "remesh_faces": 12000, "input_res": 64, "distort": 0.0, "blur": 0.0}
+LOW = {"view_res": 128, "remesh_faces": 12000, "input_res": 64, "distort": 0.0, "blur": 0.0, "flatten": 0.0,
+       "geometry_smooth": 0.0, "mv_warp_fine_px": 0.0, "mv_color_jitter": 0.0, "mv_detail_noise": 0.0,
+       "normal_residual_px": 0.0, "normal_noise_deg": 0.0}  # the smooth warp alone, as these tests were written
 FAST = AppearanceConfig(opt_res=96)
 
 
