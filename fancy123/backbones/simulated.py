@@ -126,7 +126,7 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
         "object": str(folder),
         "frame_rotation": rot,
         **truth,
-        "undistorted_vertices": verts_t,
+        "undistorted_vertices": verts_t.clone(),  # copies: the state never aliases the truth
         "remesh_grid": grid_n,
         "params": dataclasses.asdict(cfg),
         "timings": timings,
@@ -181,6 +181,6 @@ def _simulated_views(gt: Mesh, cameras: Cameras, conv: Convention, cfg: Simulate
         "mv_warp_fine": fine,
         "normal_warp_fields": normal_warp,  # the same for the normal maps
         "mv_clean_images": torch.cat([clean[..., :3] + (1 - cover) * bg, cover], -1),  # GT on bg, coverage
-        "mv_true_normals": true_normals,
+        "mv_true_normals": true_normals.clone(),
     }
     return images, normals, truth

@@ -227,12 +227,16 @@ def _tensors(obj, seen=None):
             yield from _tensors(v, seen)
 
 
-def test_ground_truth_never_reaches_the_state(default_small):
-    out = default_small
-    state_tensors = list(_tensors(out.state))
-    truth = list(_tensors(out.eval_info)) + list(_tensors(out.ground_truth))
+def _shares_memory(state, result) -> bool:
+    truth = list(_tensors(result.eval_info)) + list(_tensors(result.ground_truth))
     ptrs = {t.untyped_storage().data_ptr() for t in truth if t.numel()}
-    assert not any(t.numel() and t.untyped_storage().data_ptr() in ptrs for t in state_tensors)
+    return any(t.numel() and t.untyped_storage().data_ptr() in ptrs for t in _tensors(state))
+
+
+def test_ground_truth_never_reaches_the_state(default_small, clean_small):
+    out = default_small
+    # no state tensor is (a view of) a truth tensor, even with every defect off
+    assert not _shares_memory(out.state, out) and not _shares_memory(clean_small.state, clean_small)
     assert out.state.input_camera is None and not out.state.artifacts
     info = out.eval_info
     s = out.state
