@@ -12,6 +12,9 @@ class FidelityConfig:
     """Deform the mesh to match the input image through per-face Jacobians (a Poisson solve keeps
     it smooth), then unproject the input image onto it (paper sec. 3.4, SPEC section 4)."""
 
+    variables: str = param("jacobians", "what Adam optimises: jacobians (per face, positions by the Poisson "
+                                        "solve) or vertices (per-vertex offsets, for comparison)",
+                           choices=["jacobians", "vertices"])
     iterations: int = param(200, "Adam steps on the per-face Jacobians (0: no deformation)", ge=0)
     lr: float = param(0.01, "Adam learning rate of the Jacobians", gt=0)
     w_rgb: float = param(1.0, "weight of MSE(render RGB on white, input RGB on white)", ge=0)
@@ -21,6 +24,9 @@ class FidelityConfig:
                                         "deformation; the mesh keeps its detail) or positions (L V', the "
                                         "paper's form; it also smooths the backbone's own detail)",
                               choices=["offset", "positions"])
+    w_mv_alpha: float = param(0.1, "weight of MSE(mesh coverage, MV image alpha) over the backbone's MV "
+                                    "views (0: the paper's input-only loss)", ge=0)
+    mv_res: int = param(96, "MV silhouettes compared at this size", ge=16)
     opt_res: int = param(256, "render and compare at this size (the input is area-downsampled)", ge=32)
     unproject_input: bool = param(True, "after deforming, overwrite colours with the input image where "
                                         "it sees the surface (false: deformation only)")

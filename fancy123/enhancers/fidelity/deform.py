@@ -18,8 +18,8 @@ import torch.nn.functional as F
 
 from ...cameras import Cameras
 from ...geometry import PoissonSolver, laplacian_energy, uniform_laplacian
-from ...render import render_rgba
-from ...state import Mesh
+from ...render import render_alpha, render_rgba
+from ...state import Mesh, Views
 from .config import FidelityConfig
 
 log = logging.getLogger(__name__)
@@ -48,8 +48,11 @@ def target_images(input_image: torch.Tensor, res: int) -> tuple[torch.Tensor, to
 
 
 def deform_to_input(mesh: Mesh, input_image: torch.Tensor, camera: Cameras, cfg: FidelityConfig,
-                    renderer=None) -> DeformResult:
+                    renderer=None, views: Views | None = None) -> DeformResult:
     """Optimise per-face Jacobians so that ``mesh`` rendered by ``camera`` matches ``input_image``.
+
+    ``views``: the backbone's MV images; with ``cfg.w_mv_alpha > 0`` their silhouettes (at
+    ``cfg.mv_res``) join the loss, so that the input view cannot pull the unseen sides away.
 
     A non-finite loss or gradient stops the loop (``stopped`` says where); the best finite
     vertices so far are returned, never NaN ones."""
@@ -61,19 +64,35 @@ def deform_to_input(mesh: Mesh, input_image: torch.Tensor, camera: Cameras, cfg:
     result = DeformResult(rest.clone())
     if cfg.iterations == 0:
         return result
-    solver = PoissonSolver.build(rest, mesh.faces)
     lap = uniform_laplacian(mesh.faces, mesh.num_vertices, dtype=torch.float64)
     rest64 = rest.double()
-    jac = solver.rest_jacobians.float().clone().requires_grad_(True)
-    opt = torch.optim.Adam([jac], lr=cfg.lr)
+    if cfg.variables == "jacobians":
+        solver = PoissonSolver.build(rest, mesh.faces)
+        var = solver.rest_jacobians.float().clone().requires_grad_(True)
+        positions = solver.solve
+    else:  # per-vertex offsets: the comparison the Jacobian parametrisation is judged against
+        var = torch.zeros_like(rest, requires_grad=True)
+
+        def positions(offset):
+            return rest64 + offset.double()
+    opt = torch.optim.Adam([var], lr=cfg.lr)
+    use_mv = views is not None and len(views) > 0 and cfg.w_mv_alpha > 0
+    if use_mv:
+        mv_res = min(cfg.mv_res, int(views.images.shape[1]))
+        mv_cams = views.cameras.to(rest.device).with_resolution(mv_res)
+        mv_alpha = F.interpolate(views.images[..., 3:].to(rest.device).permute(0, 3, 1, 2), size=(mv_res, mv_res),
+                                 mode="area")[:, 0]
     best = math.inf
     for it in range(cfg.iterations):
         opt.zero_grad(set_to_none=True)
-        verts64 = solver.solve(jac)
+        verts64 = positions(var)
         verts = verts64.float()
         img = render_rgba(mesh.with_(vertices=verts), cam, background=WHITE, renderer=renderer)[0]
         loss = cfg.w_rgb * (img[..., :3] - target_rgb).square().mean() \
             + cfg.w_alpha * (img[..., 3] - target_alpha).square().mean()
+        if use_mv:
+            alpha = render_alpha(mesh.with_(vertices=verts), mv_cams, renderer=renderer)
+            loss = loss + cfg.w_mv_alpha * (alpha - mv_alpha).square().mean()
         if cfg.w_laplacian > 0:
             x = verts64 - rest64 if cfg.laplacian_of == "offset" else verts64
             loss = loss + cfg.w_laplacian * laplacian_energy(lap, x).float()
@@ -86,7 +105,7 @@ def deform_to_input(mesh: Mesh, input_image: torch.Tensor, camera: Cameras, cfg:
             best, result.best_iteration = value, it
             result.vertices = verts.detach().clone()
         loss.backward()
-        if not bool(torch.isfinite(jac.grad).all()):
+        if not bool(torch.isfinite(var.grad).all()):
             result.stopped = f"non-finite gradient at iteration {it}"
             break
         opt.step()

@@ -41,7 +41,7 @@ def fidelity_enhancer(state: State, cfg, ctx: StageContext) -> State:
     camera = state.input_camera.to(state.device)
     mesh = state.mesh
     with cpu_threads(mesh.device, cfg.cpu_threads):
-        result = deform_to_input(mesh, state.input_image, camera, cfg, ctx.renderer)
+        result = deform_to_input(mesh, state.input_image, camera, cfg, ctx.renderer, state.views)
     if result.stopped:
         log.error("fidelity: the deformation stopped (%s); keeping the best finite mesh (iteration %d)",
                   result.stopped, result.best_iteration)
