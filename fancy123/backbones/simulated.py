@@ -145,8 +145,8 @@ def _simulated_views(gt: Mesh, cameras: Cameras, conv: Convention, cfg: Simulate
     the truth behind their defects (for ``eval_info``)."""
     n = len(cameras)
     res = tuple(cameras.resolution)
-    bg = torch.tensor(conv.background, dtype=torch.float32)
     clean = render_rgba(gt, cameras, background=(0.0, 0.0, 0.0), renderer=renderer)  # premultiplied
+    bg = torch.tensor(conv.background, dtype=clean.dtype, device=clean.device)
     premul, cover = clean[..., :3], clean[..., 3:]
     true_normals = render_normals(gt, cameras, space="world", renderer=renderer)
 
