@@ -1,5 +1,7 @@
-"""The ``appearance`` enhancer on a real scanned object at low resolution (simulated backbone,
-geometry exact: ``distort=0``), against direct unprojection."""
+"""The ``appearance`` enhancer on a real scanned object (simulated backbone), against direct
+unprojection and against the true misalignment the backbone keeps for evaluation. Most tests run
+at low resolution with the smooth warp alone (``LOW``); one runs at the backbone's realistic
+defaults."""
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -9,6 +11,7 @@ from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
 from fancy123.config import ConfigError, documented
 from fancy123.enhancers.appearance import AppearanceConfig, appearance_enhancer, dense_field, grid_size, warp
+from fancy123.enhancers.appearance.enhancer import enhance_appearance
 from fancy123.enhancers.appearance.samples import Samples
 from fancy123.enhancers.unproject import unproject_enhancer
 from fancy123.state import InputError, State
@@ -31,6 +34,34 @@ def _copy(s: State) -> State:
 @pytest.fixture(scope="module")
 def warped_state(example_object):
     return _sim(example_object, mv_warp_px=2.0)
+
+
+def test_residual_warp_after_appearance_is_well_below_the_initial_warp(example_object):
+    """With every view defect at the backbone's realistic defaults (two-scale misalignment,
+    photometric jitter, detail noise, misaligned and noisy normal maps) on exact geometry, the
+    fields undo much of the true per-view warp. View k's warped pixel p shows the clean render
+    at ``d(p) + w(p + d(p))``, the residual. (On a distorted or flattened mesh the fields
+    rightly follow the mesh instead, so the truth's warp is no yardstick there.) Measured on
+    the lion at 20k faces: 2.97 px RMS before, 2.09 after; the 1 px fine warp is finer than
+    the 20 x 20 grid can follow."""
+    from fancy123.backbones.view_defects import compose_warps
+
+    cfg = SimulatedBackboneConfig(object=str(example_object), remesh_faces=20000, input_res=128,
+                                  distort=0.0, flatten=0.0, geometry_smooth=0.0)
+    out = simulated_backbone(cfg, StageContext(progress=False))
+    truth = out.eval_info["mv_warp_fields"]                                  # (N, H, W, 2) px
+    _, result, _ = enhance_appearance(out.state.mesh, out.state.views, AppearanceConfig())
+    residual = compose_warps(truth, dense_field(result.fields, tuple(truth.shape[1:3])).to(truth))
+    fg = out.eval_info["mv_clean_images"][..., 3] > 0.5
+
+    def rms(f):
+        return float(f[fg].norm(dim=-1).square().mean().sqrt())
+
+    before, after = rms(truth), rms(residual)
+    assert before > 2.5, before   # 3 px smooth + 1 px fine
+    assert after < 0.8 * before, (after, before)
+    # the fields are no mere shrinking of the truth: removing them brings back the full warp
+    assert rms(compose_warps(truth, -dense_field(result.fields, tuple(truth.shape[1:3])).to(truth))) > before
 
 
 def test_appearance_makes_views_agree(warped_state, tmp_path):
