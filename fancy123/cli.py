@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from typing import Any, Callable
@@ -149,9 +150,42 @@ def interrupted(exc: BaseException) -> bool:
     return False
 
 
+# Python code that C calls back into while numba compiles (llvmlite's object-cache hooks):
+# a KeyboardInterrupt raised there is swallowed, so the interrupt waits until it is left.
+_DEFER_IN = ("numba", "llvmlite")
+
+
+def install_interrupt_handler() -> None:
+    """SIGINT raises KeyboardInterrupt as usual, except inside numba's compiler, where it is
+    re-sent to the main thread 50 ms later; a second Ctrl-C within a second of the first is
+    ignored (the run is already removing its outputs)."""
+    import signal
+    import threading
+    import time
+
+    main_thread = threading.main_thread().ident
+    last = [-math.inf]
+
+    def on_sigint(signum, frame):
+        if time.monotonic() - last[0] < 1.0:
+            return
+        f = frame
+        while f is not None:
+            if str(f.f_globals.get("__name__", "")).startswith(_DEFER_IN):
+                threading.Timer(0.05, signal.pthread_kill, (main_thread, signal.SIGINT)).start()
+                return
+            f = f.f_back
+        last[0] = time.monotonic()
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, on_sigint)
+
+
 def guard_interrupt(main: Callable[[], Any], prog: str) -> None:
     """Run ``main``; Ctrl-C ends it with one line and exit code 130 (the run removed its
     partial outputs on the way out: :meth:`fancy123.io.rundir.RunDir.discard`)."""
+    install_interrupt_handler()
     try:
         main()
     except BaseException as exc:

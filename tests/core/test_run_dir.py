@@ -26,6 +26,11 @@ def inputs(tmp_path_factory):
 
 def test_ctrl_c_mid_stage_is_one_line_exit_130_and_no_output(tmp_path, inputs):
     run = tmp_path / "run"
+    # numba compiles (and caches) the stage's kernels on first use; Ctrl-C during compilation
+    # waits until it ends, so a short run first makes the interruption come at once.
+    warm = run_cli(tmp_path / "warm", mesh_args(inputs, enhancers="[appearance]",
+                                                **{"enhancers.appearance.iterations": "1"}))
+    assert warm.returncode == 0, warm.stderr
     args = mesh_args(inputs, enhancers="[appearance]", **{"enhancers.appearance.iterations": "1000000"})
     env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
     proc = subprocess.Popen([sys.executable, "-m", "fancy123.cli", f"hydra.run.dir={run}",
