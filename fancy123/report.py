@@ -56,7 +56,8 @@ def camera_line(state: State, records: list[StageRecord]) -> str:
     if est is None:
         return ""
     fov = "orthographic" if est.fov_y_deg is None else f"fov {est.fov_y_deg:.1f}"
-    return (f"input camera: elevation {est.elevation:.1f}, azimuth {est.azimuth:.1f}, scale {est.scale:.2f}, {fov}; "
+    return (f"input camera: elevation {est.elevation:.1f}, azimuth {est.azimuth:.1f}, scale {est.scale:.2f}, "
+            f"{fov}; "
             f"confidence {est.confidence:.2f}, silhouette IoU {est.iou:.3f}" + ("; " + est.notes[0] if est.notes else ""))
 
 

@@ -5,4 +5,5 @@ from .jacobians import JacobianOperator, SparseLinear, connected_components
 from .laplacian import laplacian_energy, uniform_laplacian
 from .poisson import PoissonSolver
 
-__all__ = ["JacobianOperator", "PoissonSolver", "SparseLinear", "connected_components", "laplacian_energy", "uniform_laplacian"]
+__all__ = ["JacobianOperator", "PoissonSolver", "SparseLinear", "connected_components", "laplacian_energy",
+           "uniform_laplacian"]

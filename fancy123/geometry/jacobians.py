@@ -93,7 +93,8 @@ class JacobianOperator:
     num_faces: int
 
     @classmethod
-    def build(cls, vertices: torch.Tensor, faces: torch.Tensor, dtype: torch.dtype = torch.float64) -> "JacobianOperator":
+    def build(cls, vertices: torch.Tensor, faces: torch.Tensor,
+              dtype: torch.dtype = torch.float64) -> "JacobianOperator":
         """vertices (V, 3), faces (F, 3) int of the rest mesh; operators on ``vertices.device``."""
         v = vertices.detach().double().cpu().numpy()
         f = faces.detach().cpu().numpy().astype(np.int64)
