@@ -135,7 +135,8 @@ def run(backbone: str | None = None, enhancers: Sequence[str] | None = None, out
     Raises:
         fancy123.config.ConfigError: an unknown key, a wrong type or an out-of-range value,
             before anything runs (the one-line message the CLI prints).
-        fancy123.state.InputError: bad input files; PluginError: an unknown component.
+        fancy123.state.InputError: bad input files, an unusable ``out_dir``, unusable data;
+            PluginError: an unknown component.
 
     The run itself is :func:`fancy123.pipeline.run_pipeline`, the same call the CLI makes after
     Hydra composed its config. It changes no process-wide setting (threads, allocator): call
@@ -144,6 +145,4 @@ def run(backbone: str | None = None, enhancers: Sequence[str] | None = None, out
     from .pipeline import run_pipeline
 
     cfg = compose(backbone, enhancers, **settings)
-    if out_dir is not None:
-        Path(out_dir).mkdir(parents=True, exist_ok=True)
-    return run_pipeline(cfg, out_dir)
+    return run_pipeline(cfg, out_dir, out_dir_key="out_dir")  # checks, creates and cleans it (fancy123.io.rundir)

@@ -3,8 +3,13 @@
 Every setting is checked before anything runs (:func:`plan_run`): the top level against
 :class:`fancy123.conf.run.RunConfig`, each component's node against the config dataclass it
 registered. A wrong type, a non-finite number, a value out of range or an unknown key stops the
-run with one line (:class:`fancy123.config.ConfigError`) before the backbone starts. The CLI
-(Hydra's composition) and :func:`fancy123.run` (the compose API) both end here.
+run with one line (:class:`fancy123.config.ConfigError`) before the backbone starts. So do the
+input paths (:func:`check_input_paths`: they exist and are readable), the background-removal
+model, the device and the run directory (:class:`fancy123.io.rundir.RunDir`: writable, none of
+the inputs, none of its outputs an input). The run directory is then cleaned of the previous
+run's outputs; every file the run writes is listed in its manifest, and a run that does not
+finish (an error, Ctrl-C) removes them. The CLI (Hydra's composition) and :func:`fancy123.run`
+(the compose API) both end here.
 """
 from __future__ import annotations
 
@@ -196,10 +201,12 @@ def _pop_diagnostics(state: State) -> dict[str, float]:
 
 def run_pipeline(cfg: DictConfig, out_dir: Path | str | None = None, registry: Registry | None = None,
                  on_stage: Callable[[StageRecord, State, RunResult], None] | None = None,
-                 extra_sections: tuple[str, ...] = ()) -> RunResult:
+                 extra_sections: tuple[str, ...] = (), out_dir_key: str = "hydra.run.dir") -> RunResult:
     """Check ``cfg`` (:func:`plan_run`), then run ``cfg.backbone`` and each of ``cfg.enhancers`` in order.
 
-    ``out_dir``: the run directory (None: write no files). ``on_stage(record, state, result)``
+    ``out_dir``: the run directory (None: write no files; see :class:`fancy123.io.rundir.RunDir`
+    for what is checked and cleaned there; ``out_dir_key`` names it in messages).
+    ``on_stage(record, state, result)``
     is called after every stage; it is how evaluation sees the ground truth
     (``result.ground_truth``), which enhancers never do."""
     pm = get_plugin_manager()
@@ -209,7 +216,7 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | str | None = None, registry: R
     out_dir = Path(out_dir) if out_dir else None
     torch.manual_seed(plan.settings.seed)
     ctx = make_context(plan, out_dir)
-    run_dir = RunDir(out_dir, ctx.inputs) if out_dir is not None else None
+    run_dir = RunDir(out_dir, ctx.inputs, out_dir_key) if out_dir is not None else None
     if run_dir is not None:
         run_dir.check()
         run_dir.prepare()

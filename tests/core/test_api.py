@@ -83,3 +83,11 @@ def test_compose_leaves_a_callers_hydra_as_it_was():
         assert hydra_compose("config").seed == 0
     assert not GlobalHydra.instance().is_initialized()
     assert compose(seed=4).seed == 4 and not GlobalHydra.instance().is_initialized()
+
+
+def test_run_refuses_an_out_dir_that_is_a_file_in_one_line(tmp_path):
+    from fancy123.errors import InputError
+    (tmp_path / "out").write_text("a file")
+    with pytest.raises(InputError, match=r"^out_dir=.*out: is a file, not a directory; choose another out_dir$"):
+        fancy123.run(enhancers=[], out_dir=tmp_path / "out", device="cpu")
+    assert (tmp_path / "out").read_text() == "a file"
