@@ -3,6 +3,11 @@ import os
 # As the console scripts do (fancy123.runtime), before anything imports torch: with the active
 # OpenMP wait policy, torch's and numba's idle threads spin against each other on 2 cores.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# numba's kernel cache where the console scripts put it (per user), so in-process tests and the
+# CLI runs they start share one cache instead of compiling twice.
+from fancy123.runtime import numba_cache_dir  # noqa: E402
+
+numba_cache_dir()
 
 import pytest
 
