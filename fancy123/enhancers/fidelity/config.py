@@ -17,10 +17,10 @@ class FidelityConfig:
                            choices=["jacobians", "vertices"])
     iterations: int = param(200, "Adam steps on the per-face Jacobians (0: no deformation)", ge=0)
     lr: float = param(0.01, "Adam learning rate of the Jacobians", gt=0)
-    # the reference code's weights (the paper's are w_rgb 1.0, w_alpha 0.1): on plain objects the
-    # paper's weak alpha term leaves the outline wrong (docs/fidelity.md, "Loss weights")
-    w_rgb: float = param(0.1, "weight of MSE(render RGB on white, input RGB on white)", ge=0)
-    w_alpha: float = param(1.0, "weight of MSE(render coverage, input alpha)", ge=0)
+    # the paper's weights; the reference code's (RGB 0.1, alpha 1.0) fit the input view closer but
+    # the other 23 views and CD worse on average (docs/fidelity.md, "Loss weights")
+    w_rgb: float = param(1.0, "weight of MSE(render RGB on white, input RGB on white)", ge=0)
+    w_alpha: float = param(0.1, "weight of MSE(render coverage, input alpha)", ge=0)
     w_laplacian: float = param(1e5, "weight of the mean squared umbrella Laplacian", ge=0)
     laplacian_of: str = param("offset", "what the Laplacian term measures: offset (L (V' - V0), the "
                                         "deformation; the mesh keeps its detail) or positions (L V', the "
