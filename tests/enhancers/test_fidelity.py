@@ -86,11 +86,9 @@ def test_jacobians_stay_smooth_where_per_vertex_optimisation_does_not(distorted)
         out[variables] = deform_to_input(mesh, image, cam, cfg, views=views).vertices
     lap = uniform_laplacian(mesh.faces, mesh.num_vertices)
     energy = {k: float(laplacian_energy(lap, v - mesh.vertices)) for k, v in out.items()}
-    print("laplacian energy", energy)
     assert energy["jacobians"] < 0.1 * energy["vertices"], energy
     gt = distorted.ground_truth
     cd = {k: geometry_metrics(mesh.with_(vertices=v), gt, n=20000, seed=0)["cd"]
           for k, v in {"initial": mesh.vertices, **out}.items()}
-    print("cd", cd)
     assert cd["jacobians"] < 0.8 * cd["initial"], cd
     assert cd["jacobians"] < cd["vertices"], cd
