@@ -1,7 +1,21 @@
-"""The ``camera_search`` enhancer: the input image's camera in the backbone's frame (SPEC section 4)."""
-from .config import CameraSearchConfig
-from .enhancer import camera_search_enhancer, find_input_camera
-from .search import CameraEstimate, make_cameras, search_camera
+"""The ``camera_search`` enhancer: the input image's camera in the backbone's frame (SPEC section 4).
 
-__all__ = ["CameraEstimate", "CameraSearchConfig", "camera_search_enhancer", "find_input_camera", "make_cameras",
-           "search_camera"]
+This file stays light (the registry imports :class:`CameraSearchConfig` at start-up, on every
+CLI start): the torch-heavy names load on first use.
+"""
+from __future__ import annotations
+
+import importlib
+
+from .config import CameraSearchConfig
+
+_LAZY = {"camera_search_enhancer": ".enhancer", "find_input_camera": ".enhancer", "CameraEstimate": ".search",
+         "make_cameras": ".search", "search_camera": ".search"}
+
+__all__ = ["CameraSearchConfig", *_LAZY]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
