@@ -159,7 +159,7 @@ def test_settings_are_checked(warped_state):
 def test_samples_read_their_named_channels(warped_state):
     """With zero fields each point set reads the (opt-res) source images at its own points."""
     views = warped_state.views
-    s = Samples.build(warped_state.mesh, views, AppearanceConfig(opt_res=64))
+    s = Samples.build(warped_state.mesh, views, AppearanceConfig(opt_res=64, w_normal=1.0))  # normals sampled only when used
     n, (oh, ow) = len(views), s.size
     assert s.grid == grid_size(AppearanceConfig(), views.images.shape[1])
     pair, fg, band = s.lookup(torch.zeros(n, s.grid, s.grid, 2))

@@ -33,7 +33,10 @@ class AppearanceConfig:
     # ours
     opt_res: int = param(160, "optimise at most at this view size; fields stay in full-res pixels "
                               "(0 = full size)", ge=0)
-    w_normal: float = param(1.0, "weight of MSE(warped MV normal maps, mesh normals), anchoring the "
+    # Off by default: with realistic normal maps (their own residual misalignment and angular
+    # noise) it cost 0.05-0.06 dB of 24-view PSNR at every residual 0-3 px (docs/results.md,
+    # "The normal anchor"); it helped only when the normal maps carried exactly their view's warp.
+    w_normal: float = param(0.0, "weight of MSE(warped MV normal maps, mesh normals), anchoring the "
                                  "views to the geometry; no effect when the views have no normals", ge=0)
     band_px: int = param(16, "alpha term evaluated this close to a silhouette (full-res px)", ge=0)
     cpu_threads: int = param(1, "torch threads for the loop on CPU (small ops: 1 is faster than 2; "
