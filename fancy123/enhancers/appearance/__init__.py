@@ -8,8 +8,7 @@ on first use.
 """
 from __future__ import annotations
 
-import importlib
-
+from ...lazy import lazy_getattr
 from .config import AppearanceConfig
 
 _LAZY = {"appearance_enhancer": ".enhancer", "enhance_appearance": ".enhancer", "optimize_fields": ".enhancer",
@@ -18,8 +17,4 @@ _LAZY = {"appearance_enhancer": ".enhancer", "enhance_appearance": ".enhancer", 
 
 __all__ = ["AppearanceConfig", *_LAZY]
 
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name], __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

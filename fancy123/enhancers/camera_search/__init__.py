@@ -5,8 +5,7 @@ CLI start): the torch-heavy names load on first use.
 """
 from __future__ import annotations
 
-import importlib
-
+from ...lazy import lazy_getattr
 from .config import CameraSearchConfig
 
 _LAZY = {"camera_search_enhancer": ".enhancer", "find_input_camera": ".enhancer", "CameraEstimate": ".search",
@@ -14,8 +13,4 @@ _LAZY = {"camera_search_enhancer": ".enhancer", "find_input_camera": ".enhancer"
 
 __all__ = ["CameraSearchConfig", *_LAZY]
 
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name], __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)

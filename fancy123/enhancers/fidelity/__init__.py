@@ -6,16 +6,11 @@ torch-heavy names load on first use.
 """
 from __future__ import annotations
 
-import importlib
-
+from ...lazy import lazy_getattr
 from .config import FidelityConfig
 
 _LAZY = {"DeformResult": ".deform", "deform_to_input": ".deform", "fidelity_enhancer": ".enhancer"}
 
 __all__ = ["FidelityConfig", *_LAZY]
 
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name], __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _LAZY)
