@@ -4,7 +4,7 @@
 # ConfigStore under these groups. `fancy123 --cfg job` prints the composed config.
 defaults:
   - backbone: simulated
-  - enhancers: [unproject, appearance]   # run in this order; `enhancers=[]` runs none
+  - enhancers: [appearance, fidelity]   # the paper's order (appearance before fidelity); `enhancers=[]` runs none
   - renderer: torch
   - run_defaults       # input, input_res, input_background_removal, device, seed, progress, output
   - override hydra/help: fancy123

@@ -121,7 +121,7 @@ for key, value, words in [
     ("enhancers.appearance.alpha_threshold", "2", ["enhancers.appearance.alpha_threshold=2"]),
     ("enhancers.appearance.gird", "3", ["enhancers.appearance.gird: unknown setting", "grid"]),
     ("enhancers.appearance.grid", "[1", ["enhancers.appearance.grid=[1"]),
-    ("enhancers.unproject.erode_px", "-1", ["enhancers.unproject.erode_px=-1"]),
+    ("enhancers.fidelity.lr", "0", ["enhancers.fidelity.lr=0: must be a finite number > 0"]),
     ("seed", "abc", ["seed=abc: must be an integer"]),
     ("seed", "-1", ["seed=-1: must be an integer >= 0"]),
     ("device", "tpu", ["device=tpu: must be one of auto, cpu, cuda, cuda:N"]),

@@ -57,7 +57,7 @@ def test_every_renderer_config_composes_and_validates(name):
 def test_eval_config_composes_the_run_config(preset):
     cfg = _compose([f"eval={preset}"], "eval_config")
     protocol, data = check_settings(cfg, build_registry())
-    run = _compose([])
+    run = _compose(["enhancers=[unproject]"])
     # evaluation's own defaults, the rest exactly the run config
     assert list(cfg.enhancers) == ["unproject"] and not cfg.output.stages and not cfg.output.report
     for key in ("backbone", "renderer", "input", "input_res", "device", "seed", "progress"):
@@ -88,7 +88,7 @@ def test_enhancer_list_order_and_empty():
     ("enhancers.appearance.opt_res=-1", "enhancers.appearance.opt_res=-1: must be an integer >= 0"),
     ("enhancers.appearance.iterations=2.5", "enhancers.appearance.iterations=2.5: must be an integer >= 0"),
     ("enhancers.appearance.w_rgb=nan", "enhancers.appearance.w_rgb=nan: must be a finite number >= 0"),
-    ("enhancers.unproject.keep_unseen=maybe", "enhancers.unproject.keep_unseen=maybe: must be true or false"),
+    ("enhancers.fidelity.unproject_input=maybe", "enhancers.fidelity.unproject_input=maybe: must be true or false"),
     ("output.report_res=8", "output.report_res=8: must be an integer >= 16"),
     ("input_res=0", "input_res=0: must be an integer >= 16"),
     ("seed=-1", "seed=-1: must be an integer >= 0"),
