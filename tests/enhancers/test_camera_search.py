@@ -96,3 +96,16 @@ def test_symmetric_object_is_reported_ambiguous(caplog):
     assert abs(el2 - 30.0) <= 1.0 and abs(abs(az2 - est.azimuth) - 180) <= 1.0  # the half-turned camera
     assert est.confidence < 0.1
     assert "ambiguous: best basin elevation" in caplog.text and "vs elevation" in caplog.text
+
+
+def test_auto_metric_is_lpips_with_its_weights_and_mse_without(tmp_path, monkeypatch, caplog):
+    """``metric=auto`` (the default) lets the stage run on a machine without network weights."""
+    from fancy123.enhancers.camera_search.search import search_metric
+
+    assert search_metric("mse") == "mse" and search_metric("lpips_vgg") == "lpips_vgg"
+    monkeypatch.setenv("FANCY123_WEIGHTS_DIR", str(tmp_path))  # an empty folder: no LPIPS weights
+    with caplog.at_level("WARNING"):
+        assert search_metric("auto") == "mse"
+    assert "lpips_alex.pth" in caplog.text and "metric=mse" in caplog.text
+    (tmp_path / "lpips_alex.pth").write_bytes(b"")  # only its presence is checked here
+    assert search_metric("auto") == "lpips_alex"

@@ -95,9 +95,10 @@ class ViewScorer:
             raise InputError("camera_search: the input image's alpha is empty (no object to match); "
                              "give an RGBA picture with the object opaque, or input_background_removal=rembg")
         self.lpips = None
-        if cfg.metric.startswith("lpips"):
+        self.metric = search_metric(cfg.metric)
+        if self.metric.startswith("lpips"):
             from ...metrics.lpips import get_lpips
-            self.lpips = get_lpips(cfg.metric.split("_")[1], device=mesh.device)
+            self.lpips = get_lpips(self.metric.split("_")[1], device=mesh.device)
 
     def render(self, cams: Cameras) -> torch.Tensor:
         """(N, res, res, 4) renders on white."""
@@ -131,6 +132,22 @@ class ViewScorer:
                 losses.append(self.distance(r).cpu())
                 ious.append(self.iou(r).cpu())
         return torch.cat(losses).numpy().astype(np.float64), torch.cat(ious).numpy().astype(np.float64)
+
+
+def search_metric(name: str) -> str:
+    """The metric ``auto`` stands for: ``lpips_alex`` when its weights are found (the more
+    accurate search, docs/fidelity.md), else ``mse`` with a warning saying where the weights go,
+    so the stage runs without network weights. Other names are returned as they are."""
+    if name != "auto":
+        return name
+    from ...metrics.lpips import resolve_weights
+    try:
+        resolve_weights("alex")
+    except FileNotFoundError as exc:
+        log.warning("camera_search: %s; searching with metric=mse instead (less accurate: "
+                    "docs/fidelity.md)", exc)
+        return "mse"
+    return "lpips_alex"
 
 
 def masked_mse(rgb: torch.Tensor, alpha: torch.Tensor, target_rgb: torch.Tensor, target_alpha: torch.Tensor
