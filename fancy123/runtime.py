@@ -38,6 +38,7 @@ import os
 import shutil
 import sys
 import tempfile
+import contextlib
 import warnings
 from pathlib import Path
 
@@ -113,3 +114,19 @@ def tune_process() -> None:
             os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
     tune_malloc()
     numba_cache_dir()
+
+
+@contextlib.contextmanager
+def cpu_threads(device, threads: int):
+    """Run the block with ``threads`` torch threads on CPU (0 or a CUDA device: unchanged); the
+    enhancers' loops are many small tensor ops, where a second intra-op thread costs more sync
+    than it gives on 2 cores."""
+    import torch
+
+    before = torch.get_num_threads()
+    if torch.device(device).type == "cpu" and threads > 0:
+        torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

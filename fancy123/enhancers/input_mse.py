@@ -34,10 +34,11 @@ def input_mse_enhancer(state, cfg, ctx):
 
     import torch
 
-    from ..render import render_rgba
+    from ..render import default_renderer
+    from ..render.shading import UNTEXTURED_GREY
     from .camera_search import find_input_camera
-    from .camera_search.enhancer import cpu_threads
-    from .fidelity.deform import WHITE, target_images
+    from ..runtime import cpu_threads
+    from .camera_search.search import WHITE, target_images
 
     cfg = cfg if isinstance(cfg, InputMSEConfig) else validate(cfg, InputMSEConfig, "enhancers.input_mse")
     if state.input_camera is None:
@@ -47,16 +48,19 @@ def input_mse_enhancer(state, cfg, ctx):
     res = min(cfg.opt_res, int(state.input_image.shape[0]))
     cam = state.input_camera.to(state.device).with_resolution(res)
     target_rgb, _ = target_images(state.input_image.to(state.device), res)
-    base = mesh.vertex_colors if mesh.vertex_colors is not None else torch.full_like(mesh.vertices, 0.7)
+    base = mesh.vertex_colors if mesh.vertex_colors is not None else torch.full_like(mesh.vertices, UNTEXTURED_GREY)
     colors = base.detach().clone().requires_grad_(True)
     opt = torch.optim.Adam([colors], lr=cfg.lr)
     best, best_colors, first = math.inf, base.detach().clone(), math.nan
-    with cpu_threads(mesh.device, cfg.cpu_threads), torch.no_grad():
-        rast_mesh = mesh.with_(vertices=mesh.vertices.detach())
+    # the shape is fixed: rasterise once, then only shade the changing colours each step
+    fixed = mesh.with_(vertices=mesh.vertices.detach())
+    r = ctx.renderer or default_renderer()
+    clip = cam.to_clip(fixed.vertices.to(cam.world_to_cam.dtype))
+    rast = r.rasterize(clip, fixed.faces, cam.resolution)
     with cpu_threads(mesh.device, cfg.cpu_threads):
         for it in range(cfg.iterations):
             opt.zero_grad(set_to_none=True)
-            img = render_rgba(rast_mesh.with_(vertex_colors=colors), cam, background=WHITE, renderer=ctx.renderer)[0]
+            img = r.shade_rgba(fixed.with_(vertex_colors=colors), rast, clip, WHITE, True)[0]
             loss = (img[..., :3] - target_rgb).square().mean()
             value = float(loss.detach())
             if it == 0:

@@ -16,6 +16,7 @@ from ...components import StageContext
 from ...conventions import get_convention
 from ...io.images import merge_grid, save_image
 from ...state import InputError, Mesh, State, Views
+from ...runtime import cpu_threads
 from ...unprojection import UnprojectionPlan
 from .config import AppearanceConfig
 from .field import dense_field, grid_size, smoothness, warp
@@ -42,13 +43,8 @@ def enhance_appearance(mesh: Mesh, views: Views, cfg: AppearanceConfig | None = 
     # Each iteration is many small tensor ops, where intra-op threads give little and cost sync:
     # on the 2-core dev VM, 1 thread took 5.0-7.8 s and 2 threads 6.2-7.4 s (median of 5 objects,
     # runs varying with the VM's steal time); the evaluation runs used 1 thread as well.
-    threads = torch.get_num_threads()
-    if mesh.device.type == "cpu" and cfg.cpu_threads > 0:
-        torch.set_num_threads(cfg.cpu_threads)
-    try:
+    with cpu_threads(mesh.device, cfg.cpu_threads):
         result = optimize_fields(mesh, views, cfg, renderer, progress=progress)
-    finally:
-        torch.set_num_threads(threads)
     base = mesh.vertex_colors if base_colors is None else base_colors.to(mesh.device)
     keep = cfg.keep_unseen and base is not None
     with torch.no_grad():

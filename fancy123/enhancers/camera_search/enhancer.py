@@ -7,32 +7,19 @@ It sets ``state.input_camera`` (one camera at the input image's size) and the di
 """
 from __future__ import annotations
 
-import contextlib
 import logging
 from collections.abc import Mapping
 
-import torch
 
 from ...components import StageContext
 from ...config import validate
 from ...conventions import get_convention
 from ...state import Mesh, State
+from ...runtime import cpu_threads
 from .config import CameraSearchConfig
 from .search import CameraEstimate, search_camera
 
 log = logging.getLogger(__name__)
-
-
-@contextlib.contextmanager
-def cpu_threads(device, threads: int):
-    """Run the block with ``threads`` torch threads on CPU (0 or a CUDA device: unchanged)."""
-    before = torch.get_num_threads()
-    if torch.device(device).type == "cpu" and threads > 0:
-        torch.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def settings(cfg) -> CameraSearchConfig:

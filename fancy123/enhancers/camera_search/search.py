@@ -86,11 +86,7 @@ class ViewScorer:
             raise InputError(f"camera_search: the input image must be square (recentred), got {h}x{w}")
         self.mesh, self.conv, self.cfg, self.renderer = mesh, conv, cfg, renderer
         self.res = min(cfg.res, h)
-        img = input_image.to(mesh.device, torch.float32)
-        rgb = img[..., :3] * img[..., 3:] + (1 - img[..., 3:])
-        small = F.interpolate(torch.cat([rgb, img[..., 3:]], -1).permute(2, 0, 1)[None], size=(self.res,) * 2,
-                              mode="area")[0].permute(1, 2, 0)
-        self.target_rgb, self.target_alpha = small[..., :3], small[..., 3]
+        self.target_rgb, self.target_alpha = target_images(input_image.to(mesh.device), self.res)
         if float(self.target_alpha.sum()) <= 0:
             raise InputError("camera_search: the input image's alpha is empty (no object to match); "
                              "give an RGBA picture with the object opaque, or input_background_removal=rembg")
@@ -132,6 +128,15 @@ class ViewScorer:
                 losses.append(self.distance(r).cpu())
                 ious.append(self.iou(r).cpu())
         return torch.cat(losses).numpy().astype(np.float64), torch.cat(ious).numpy().astype(np.float64)
+
+
+def target_images(input_image: torch.Tensor, res: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The input (H, W, 4) straight RGBA as (res, res, 3) RGB on white and (res, res) alpha."""
+    img = input_image.float()
+    rgb = img[..., :3] * img[..., 3:] + (1 - img[..., 3:])
+    small = F.interpolate(torch.cat([rgb, img[..., 3:]], -1).permute(2, 0, 1)[None], size=(res, res),
+                          mode="area")[0].permute(1, 2, 0)
+    return small[..., :3], small[..., 3]
 
 
 def search_metric(name: str) -> str:

@@ -20,10 +20,10 @@ from ...cameras import Cameras
 from ...geometry import PoissonSolver, laplacian_energy, uniform_laplacian
 from ...render import render_alpha, render_rgba
 from ...state import Mesh, Views
+from ..camera_search.search import WHITE, target_images
 from .config import FidelityConfig
 
 log = logging.getLogger(__name__)
-WHITE = (1.0, 1.0, 1.0)
 
 
 @dataclass
@@ -36,15 +36,6 @@ class DeformResult:
     best_iteration: int = -1
     stopped: str | None = None
     seconds: float = 0.0
-
-
-def target_images(input_image: torch.Tensor, res: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The input (H, W, 4) straight RGBA as (res, res, 3) RGB on white and (res, res) alpha."""
-    img = input_image.float()
-    rgb = img[..., :3] * img[..., 3:] + (1 - img[..., 3:])
-    small = F.interpolate(torch.cat([rgb, img[..., 3:]], -1).permute(2, 0, 1)[None], size=(res, res),
-                          mode="area")[0].permute(1, 2, 0)
-    return small[..., :3], small[..., 3]
 
 
 def deform_to_input(mesh: Mesh, input_image: torch.Tensor, camera: Cameras, cfg: FidelityConfig,

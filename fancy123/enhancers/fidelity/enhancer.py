@@ -20,7 +20,7 @@ from ...config import validate
 from ...state import State
 from ...unprojection import UnprojectionPlan
 from ..camera_search import find_input_camera
-from ..camera_search.enhancer import cpu_threads
+from ...runtime import cpu_threads
 from .config import FidelityConfig
 from .deform import deform_to_input
 
