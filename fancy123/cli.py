@@ -191,8 +191,17 @@ def guard_interrupt(main: Callable[[], Any], prog: str) -> None:
     except BaseException as exc:
         if isinstance(exc, SystemExit) or not interrupted(exc) or _wants_traceback(sys.argv[1:]):
             raise
+        import logging
+        import signal
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the outputs are gone; nothing is left to stop
         print(f"{prog}: interrupted; the run's partial outputs were removed", file=sys.stderr)
-        sys.exit(INTERRUPTED)
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # os._exit, not sys.exit: CPython ends the process by SIGINT instead of with our code when
+        # the interrupt passed through C code that ran Python (pybind11's exec, numba's compiler),
+        # and interpreter teardown has nothing left to do for a run that removed its outputs.
+        os._exit(INTERRUPTED)
 
 
 def _run_task(cfg, run_dir: str) -> None:
