@@ -41,6 +41,15 @@ def plugins_command(argv: list[str]) -> int:
         wp = max(len(c.plugin) for c in comps)
         for c in comps:
             print(f"{c.name:<{wn}}  {c.kind:<8}  {c.plugin:<{wp}}  {c.source:<11}  {c.description}")
+            if c.needs:
+                print(f"    needs: {', '.join(sorted(c.needs))}")
+            if callable(c.provides):
+                doc = (c.provides.__doc__ or "depends on its settings").strip().splitlines()[0]
+                print(f"    provides: {doc}")
+            elif c.provides is not None:
+                print(f"    provides: {', '.join(sorted(c.provides)) or 'the mesh and input image only'}")
+            for name, why in (c.refuses or {}).items():
+                print(f"    refuses {name}: {why}")
             if args.settings and c.config is not None:
                 from .config import documented
                 for key, default, accepts, doc in documented(c.config):

@@ -38,6 +38,8 @@ class Convention:
         mesh_to_project: 3x3 linear map from the mesh file's frame to the project frame
             (det -1 means the file is mirrored and faces must be flipped).
         foreground_ratio: how much of the input image the object fills after recentring.
+        input_aligned: False when the backbone's output is not posed like the input picture
+            (TRELLIS): the camera search then searches azimuth, elevation and field of view.
     """
 
     name: str
@@ -55,6 +57,7 @@ class Convention:
     azimuth_absolute: bool
     mesh_to_project: tuple[tuple[float, float, float], ...] = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
     foreground_ratio: float = 0.85
+    input_aligned: bool = True
     notes: str = field(default="", compare=False)
 
     @property

@@ -130,7 +130,26 @@ def plan_run(cfg: DictConfig, registry: Registry | None = None, extra_sections: 
     for name in enhancer_names(cfg):
         comp = registry.get("enhancer", name)
         enhancers.append((name, comp, _component_settings(comp, cfg.enhancers[name], f"enhancers.{name}", named=False)))
+    check_applicable(bb, bb_cfg, [(name, comp) for name, comp, _ in enhancers])
     return RunPlan(cfg, settings, (bb, bb_cfg), (rend, rend_cfg), enhancers)
+
+
+def check_applicable(backbone: Component, backbone_cfg: Any, enhancers: list[tuple[str, Component]]) -> None:
+    """Every enhancer can apply to what the backbone hands over (checked before it runs):
+    InputError naming the enhancer, the backbone and what is missing, else None."""
+    from .registry import STATE_PARTS
+    provided = backbone.provided(backbone_cfg)
+    refuses = backbone.refuses or {}
+    for name, comp in enhancers:
+        if name in refuses:
+            raise InputError(f"enhancer {name!r} does not apply to backbone {backbone.name!r}: {refuses[name]} "
+                             f"(drop it from enhancers=[...])")
+        missing = sorted(comp.needs - provided) if provided is not None else []
+        if missing:
+            what = " and ".join(STATE_PARTS[m] for m in missing)
+            raise InputError(f"enhancer {name!r} needs {what}, which backbone {backbone.name!r} does not provide "
+                             f"with these settings (`fancy123 plugins` says what each backbone provides; "
+                             f"drop {name!r} from enhancers=[...])")
 
 
 # Settings that name files or folders the run reads, and what each must be.

@@ -27,6 +27,11 @@ KINDS = ("backbone", "enhancer", "renderer", "metric")
 # kind -> Hydra config group of its settings (metrics have none: ``eval.metrics`` lists names)
 GROUPS = {"backbone": "backbone", "enhancer": "enhancers", "renderer": "renderer"}
 ENTRY_POINT_GROUP = "fancy123"
+# Parts of a State an enhancer may need and a backbone may provide, with what they are.
+STATE_PARTS = {
+    "views": "multiview (MV) images with their cameras",
+    "normals": "MV normal maps",
+}
 BUILTIN_MODULES = (
     "fancy123.builtins.backbones",
     "fancy123.builtins.enhancers",
@@ -50,6 +55,19 @@ class Component:
     source: str  # "builtin" or "entry-point" or "runtime"
     description: str = ""
     config: type | None = None  # the settings dataclass (fancy123.config), or None: a plain DictConfig
+    # What an enhancer needs from the state (names in STATE_PARTS), e.g. {"views"}.
+    needs: frozenset = frozenset()
+    # What a backbone's state holds: a set of STATE_PARTS names, or a callable of the backbone's
+    # settings giving one (``mesh`` has views only when ``backbone.views`` is set); None: unknown,
+    # nothing is checked before the run.
+    provides: Any = None
+    # Enhancers that cannot apply to a backbone's output: name -> why (one sentence).
+    refuses: Any = None
+
+    def provided(self, settings: Any) -> frozenset | None:
+        """The state parts this backbone provides with these settings (None: unknown)."""
+        p = self.provides(settings) if callable(self.provides) else self.provides
+        return None if p is None else frozenset(p)
 
     def as_dict(self) -> dict[str, str]:
         return {"name": self.name, "kind": self.kind, "plugin": self.plugin, "source": self.source,
@@ -64,13 +82,22 @@ class Register:
     def __init__(self, registry: "Registry", kind: str, plugin: str, source: str):
         self._registry, self.kind, self.plugin, self.source = registry, kind, plugin, source
 
-    def __call__(self, name: str, obj: Any, description: str = "", config: type | None = None) -> None:
+    def __call__(self, name: str, obj: Any, description: str = "", config: type | None = None, *,
+                 needs=(), provides=None, refuses=None) -> None:
+        where = f"{self.kind} {name!r} from plugin {self.plugin!r}"
         if config is not None and not (dataclasses.is_dataclass(config) and isinstance(config, type)):
-            raise PluginError(f"{self.kind} {name!r} from plugin {self.plugin!r}: config= must be a dataclass "
-                              f"type, got {config!r}")
+            raise PluginError(f"{where}: config= must be a dataclass type, got {config!r}")
         if config is not None and self.kind not in GROUPS:
-            raise PluginError(f"{self.kind} {name!r} from plugin {self.plugin!r}: {self.kind}s take no config")
-        self._registry.add(Component(name, self.kind, obj, self.plugin, self.source, description, config))
+            raise PluginError(f"{where}: {self.kind}s take no config")
+        if needs and self.kind != "enhancer":
+            raise PluginError(f"{where}: only enhancers declare needs=")
+        if (provides is not None or refuses) and self.kind != "backbone":
+            raise PluginError(f"{where}: only backbones declare provides= and refuses=")
+        for part in set(needs) | (set() if provides is None or callable(provides) else set(provides)):
+            if part not in STATE_PARTS:
+                raise PluginError(f"{where}: unknown state part {part!r}; known: {', '.join(STATE_PARTS)}")
+        self._registry.add(Component(name, self.kind, obj, self.plugin, self.source, description, config,
+                                     frozenset(needs), provides, dict(refuses or {})))
 
 
 class Registry:

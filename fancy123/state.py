@@ -165,6 +165,9 @@ class State:
             (taken from ``mesh`` when the state is made, None if it has none). Stages that
             keep unseen vertices' colours use these, so their result does not depend on which
             stages ran before; a stage that changes the topology must carry them over.
+        backbone_frame: (4, 4) float64 affine taking project-frame points to the frame and scale
+            of the backbone's own output file (set by a backbone that changed them on import;
+            ``output.frame=backbone`` writes the final mesh through it), None for the identity.
 
     The ground truth never lives here: evaluation gets it from the backbone's output
     separately, so no enhancer can read it.
@@ -178,6 +181,7 @@ class State:
     history: list[StageRecord] = field(default_factory=list)
     artifacts: dict[str, Any] = field(default_factory=dict)
     base_colors: torch.Tensor | None = None
+    backbone_frame: Any = None
 
     def __post_init__(self) -> None:
         if self.base_colors is None and self.mesh.vertex_colors is not None:

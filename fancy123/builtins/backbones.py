@@ -13,8 +13,14 @@ def simulated(cfg, ctx):
     return simulated_backbone(cfg, ctx)
 
 
+def mesh_provides(cfg) -> set[str]:
+    """MV images when backbone.views is set, normal maps when backbone.normals is."""
+    return {part for part, key in (("views", "views"), ("normals", "normals")) if getattr(cfg, key, None)}
+
+
 @hookimpl
 def fancy123_register_backbones(register):
-    register("mesh", mesh, "a mesh and MV images produced elsewhere, in a backbone's layout", config=MeshBackboneConfig)
+    register("mesh", mesh, "a mesh and MV images produced elsewhere, in a backbone's layout", config=MeshBackboneConfig,
+             provides=mesh_provides)
     register("simulated", simulated, "ground-truth scan with seeded backbone defects (evaluation)",
-             config=SimulatedBackboneConfig)
+             config=SimulatedBackboneConfig, provides={"views", "normals"})

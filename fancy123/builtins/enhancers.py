@@ -34,9 +34,10 @@ def input_mse(state, cfg, ctx):
 
 @hookimpl
 def fancy123_register_enhancers(register):
-    register("unproject", unproject, "direct unprojection of the MV images (ghosting baseline)", config=UnprojectConfig)
+    register("unproject", unproject, "direct unprojection of the MV images (ghosting baseline)", config=UnprojectConfig,
+             needs={"views"})
     register("appearance", appearance, "2D deformation of MV images, then unprojection (paper sec. 3.3)",
-             config=AppearanceConfig)
+             config=AppearanceConfig, needs={"views"})
     register("camera_search", camera_search, "the input image's camera in the backbone's frame, with a confidence",
              config=CameraSearchConfig)
     register("fidelity", fidelity, "Jacobian-field deformation toward the input image, then input unprojection "

@@ -76,7 +76,9 @@ def test_plugins_json_lists_every_component():
     names = {(r["kind"], r["name"]) for r in rows}
     assert ("enhancer", "appearance") in names and ("backbone", "mesh") in names
     text = _cli("plugins")
-    assert text.returncode == 0 and len(text.stdout.strip().splitlines()) == len(rows)
+    lines = text.stdout.strip().splitlines()
+    assert text.returncode == 0 and len([ln for ln in lines if not ln.startswith(" ")]) == len(rows)
+    assert "    needs: views" in lines  # appearance's, under its row
 
 
 def test_example_plugin_found_by_entry_point_and_filtered():
@@ -96,3 +98,47 @@ def test_plugins_settings_lists_each_setting_with_its_range():
     assert out.returncode == 0, out.stderr
     assert "    grid = 20  (an integer >= 2)" in out.stdout  # appearance
     assert '    frame = "convention"  (one of convention, project)' in out.stdout  # mesh backbone
+
+
+def test_enhancer_needing_views_is_refused_before_the_backbone_runs(tmp_path):
+    from fancy123.api import compose
+    from fancy123.pipeline import plan_run
+    from fancy123.state import InputError
+
+    cfg = compose("mesh", ["appearance"], **{"backbone.mesh": "m.obj", "input": "in.png"})
+    with pytest.raises(InputError, match=r"'appearance' needs multiview \(MV\) images.*'mesh'"):
+        plan_run(cfg)
+    cfg = compose("mesh", ["fidelity"], **{"backbone.mesh": "m.obj", "input": "in.png"})
+    plan_run(cfg)  # fidelity needs no MV images
+    cfg = compose("simulated", ["unproject", "appearance"])
+    plan_run(cfg)
+
+
+def test_a_backbone_refuses_an_enhancer_with_its_reason():
+    from fancy123.api import compose
+    from fancy123.pipeline import plan_run
+    from fancy123.state import InputError
+
+    pm = get_plugin_manager()
+
+    class Refusing:
+        @fancy123.hookimpl
+        def fancy123_register_backbones(self, register):
+            register("refusing", lambda cfg, ctx: None, provides={"views", "normals"},
+                     refuses={"unproject": "its views are already baked into the texture"})
+
+    plugin = Refusing()
+    pm.register(plugin, name="refusing-plugin")
+    try:
+        reg = build_registry(pm)
+        from omegaconf import OmegaConf
+        cfg = compose("simulated", ["unproject"])
+        cfg.backbone = OmegaConf.create({"name": "refusing"})
+        with pytest.raises(InputError, match="'unproject' does not apply to backbone 'refusing': its views"):
+            plan_run(cfg, reg)
+        with pytest.raises(PluginError, match="unknown state part 'mesh'"):
+            Registry_ = Registry()
+            from fancy123.registry import Register
+            Register(Registry_, "backbone", "p", "runtime")("x", object(), provides={"mesh"})
+    finally:
+        pm.unregister(plugin)

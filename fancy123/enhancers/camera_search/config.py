@@ -15,7 +15,8 @@ class CameraSearchConfig:
     convention leaves unknown, then a short gradient refinement (SPEC section 4)."""
 
     mode: str = param("auto", "what to search: auto (from the convention: elevation when the azimuth "
-                              "is relative, elevation + azimuth when it is absolute), elevation, "
+                              "is relative, elevation + azimuth when it is absolute, full when the "
+                              "output is not posed like the input), elevation, "
                               "elevation_azimuth, or full (azimuth, elevation and field of view)",
                       choices=MODES)
     metric: str = param("auto", "image distance of the search: lpips_alex, lpips_vgg, mse (masked RGB + "

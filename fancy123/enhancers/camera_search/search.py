@@ -197,7 +197,8 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     scorer = ViewScorer(mesh, input_image, conv, cfg, renderer)
     mode = cfg.mode
     if mode == "auto":
-        mode = "elevation_azimuth" if conv.azimuth_absolute else "elevation"
+        mode = ("full" if not conv.input_aligned else
+                "elevation_azimuth" if conv.azimuth_absolute else "elevation")
     search_az = mode in ("elevation_azimuth", "full")
     el_step = cfg.elevation_step if mode == "elevation" else max(cfg.elevation_step, cfg.azimuth_step)
     elevations = np.arange(-90.0, 90.0 + 1e-9, el_step)
