@@ -1,0 +1,49 @@
+"""Test helpers for plugin authors: an object whose front, top and side can be told apart.
+
+A backbone adapter's frame is easy to get mirrored or rotated while every round trip through
+our own conventions table still passes (the table's error cancels itself). The marker object
+makes a frame checkable from outside the table: its front (project +Z, the input view's side)
+is red, its top (+Y) green, its +X side blue, and a nub on the +X side makes its silhouette
+asymmetric too. A test writes it in a tool's file frame by an axis map transcribed from the
+tool's code, imports it, and asks :func:`marker_centroid` where each colour ended up.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+import trimesh
+
+from .state import Mesh
+
+MARKERS = {"front": (1.0, 0.0, 0.0), "top": (0.0, 1.0, 0.0), "plus_x": (0.0, 0.0, 1.0)}
+BASE_COLOR = (0.6, 0.6, 0.6)
+
+
+def marker_mesh(subdivisions: int = 4, radius: float = 0.8) -> Mesh:
+    """The marker object in the project frame: an icosphere of ``radius`` whose caps facing +Z,
+    +Y and +X are red, green and blue (:data:`MARKERS`), the rest grey, with a nub pushed out
+    of the +X cap. ``subdivisions`` 4 gives 2562 vertices / 5120 faces. float32 on the CPU."""
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    n = np.asarray(sphere.vertices, dtype=np.float64)
+    colors = np.tile(np.asarray(BASE_COLOR), (len(n), 1))
+    for axis, color in zip((2, 1, 0), MARKERS.values()):
+        colors[n[:, axis] > 0.75] = color
+    bump = 1.0 + 0.35 * np.clip((n[:, 0] - 0.85) / 0.15, 0.0, 1.0)  # the nub: +X only
+    vertices = n * radius * bump[:, None]
+    return Mesh(torch.as_tensor(vertices, dtype=torch.float32),
+                torch.as_tensor(np.asarray(sphere.faces), dtype=torch.int64),
+                vertex_colors=torch.as_tensor(colors, dtype=torch.float32))
+
+
+def marker_centroid(vertices, colors, marker: str, tol: float = 0.25) -> np.ndarray:
+    """Mean position (3,) of the vertices coloured like ``marker`` (a key of :data:`MARKERS`)
+    within ``tol`` per channel; ``vertices`` and ``colors`` are (V, 3) arrays or tensors.
+    ValueError when no vertex has that colour (the colours were lost or remapped)."""
+    v = np.asarray(vertices.detach().cpu() if torch.is_tensor(vertices) else vertices, dtype=np.float64)
+    c = np.asarray(colors.detach().cpu() if torch.is_tensor(colors) else colors, dtype=np.float64)
+    if c.max() > 1.5:  # uint8 colours
+        c = c / 255.0
+    hit = np.all(np.abs(c[:, :3] - np.asarray(MARKERS[marker])) < tol, axis=1)
+    if not hit.any():
+        raise ValueError(f"no vertex has the {marker} marker colour {MARKERS[marker]}")
+    return v[hit].mean(axis=0)
