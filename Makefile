@@ -5,8 +5,13 @@ PY := $(VENV)/bin/python
 # A CPU build of torch; an unpinned `torch` pulls a multi-GB CUDA build.
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.fancy123-installed
+PLUGIN_FILES := $(wildcard plugins/*/pyproject.toml)
+PLUGINS_STAMP := $(VENV)/.fancy123-plugins-installed
 
 .PHONY: install demo test install-check bench gpu-check clean
+
+# `make` (= `make install`): the core and every plugin package under plugins/, editable.
+install: $(STAMP) $(PLUGINS_STAMP)
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -15,19 +20,17 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[test]"
 	touch $@
 
-install: $(STAMP)
-
 demo: $(STAMP)
 	$(VENV)/bin/fancy123 hydra.run.dir=outputs/demo
 	@echo "demo: outputs/demo/mesh.glb and outputs/demo/report.png"
 
-EXAMPLE_STAMP := $(VENV)/.fancy123-example-installed
-$(EXAMPLE_STAMP): $(STAMP) plugins/fancy123-example/pyproject.toml
-	$(PY) -m pip install -q -e plugins/fancy123-example
+$(PLUGINS_STAMP): $(STAMP) $(PLUGIN_FILES)
+	$(PY) -m pip install -q $(foreach f,$(PLUGIN_FILES),-e $(dir $(f)))
 	touch $@
 
-# The tests install the example plugin, as a third party's user would, to test discovery.
-test: $(STAMP) $(EXAMPLE_STAMP)
+# Each plugins/<pkg>/ is a separate package (the backbone adapters, the example enhancer),
+# installed as a third party's user would install one, so the tests exercise discovery.
+test: $(STAMP) $(PLUGINS_STAMP)
 	$(PY) -m pytest -q -n 2
 
 # A non-editable install (`pip install .`) into a fresh venv finds its configs and the bundled
