@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+import numpy as np
 import torch
 
 from ..components import RunResult, StageContext
@@ -25,6 +26,20 @@ def to_project_frame(mesh: Mesh, matrix) -> Mesh:
     return mesh.with_(vertices=mesh.vertices @ m.T, faces=faces)
 
 
+def to_file_frame(mesh: Mesh, affine) -> Mesh:
+    """Apply a (4, 4) affine (``State.backbone_frame``: project frame -> a backbone's file frame
+    and scale) to the vertices; a mirror (det < 0) flips the winding back. None: unchanged."""
+    if affine is None:
+        return mesh
+    a = torch.as_tensor(affine, dtype=torch.float64, device=mesh.device)
+    if a.shape != (4, 4):
+        raise InputError(f"backbone_frame must be a (4, 4) affine, got {tuple(a.shape)}")
+    lin, shift = a[:3, :3], a[:3, 3]
+    vertices = (mesh.vertices.double() @ lin.T + shift).to(mesh.vertices.dtype)
+    faces = mesh.faces.flip(-1) if torch.linalg.det(lin) < 0 else mesh.faces
+    return mesh.with_(vertices=vertices, faces=faces)
+
+
 def mesh_backbone(cfg: MeshBackboneConfig | Mapping, ctx: StageContext) -> RunResult:
     """The mesh and views the files hold, in the project frame. ``cfg``: the settings (a
     mapping of some of them is checked and completed with the defaults)."""
@@ -33,8 +48,11 @@ def mesh_backbone(cfg: MeshBackboneConfig | Mapping, ctx: StageContext) -> RunRe
         raise InputError("backbone=mesh needs backbone.mesh=PATH (the mesh file to enhance)")
     conv = get_convention(cfg.convention)
     mesh = load_mesh(cfg.mesh)
+    backbone_frame = None
     if cfg.frame == "convention":
         mesh = to_project_frame(mesh, conv.mesh_matrix())
+        backbone_frame = np.eye(4)
+        backbone_frame[:3, :3] = np.linalg.inv(conv.mesh_matrix())  # project -> the file's frame
     views = None
     if cfg.views:
         images = load_mv_views(cfg.views, conv)
@@ -46,5 +64,5 @@ def mesh_backbone(cfg: MeshBackboneConfig | Mapping, ctx: StageContext) -> RunRe
                              background_model=cfg.input_background_model)
     if mesh.vertex_colors is None and mesh.texture is None:
         mesh = mesh.with_(vertex_colors=torch.full_like(mesh.vertices, 0.7))
-    state = State(input_image=image, mesh=mesh, convention=conv.name, views=views)
+    state = State(input_image=image, mesh=mesh, convention=conv.name, views=views, backbone_frame=backbone_frame)
     return RunResult(state=state.to(ctx.device))

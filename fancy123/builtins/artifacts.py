@@ -1,5 +1,6 @@
 """Writes a run's files through the lifecycle hooks: each stage's mesh, the final mesh and
-``report.png``. Every file is written atomically, so a crash leaves no complete-looking mesh;
+``report.png``. ``output.frame=backbone`` writes the final mesh (only it) through
+``State.backbone_frame``, back in the backbone's own file frame and scale. Every file is written atomically, so a crash leaves no complete-looking mesh;
 the pipeline's run directory (:class:`fancy123.io.rundir.RunDir`) lists them in its manifest
 and refuses any that would replace an input."""
 from __future__ import annotations
@@ -25,8 +26,12 @@ def fancy123_run_end(state, ctx):
         return
     from ..io.atomic import atomic_write
     from ..io.mesh import save_mesh
-    path = save_mesh(state.mesh, ctx.out_dir / "mesh.glb")
-    log.info("final mesh: %s", path)
+    mesh = state.mesh
+    if ctx.output.frame == "backbone":  # only the final mesh; stages/ and the report stay in the project frame
+        from ..backbones.mesh import to_file_frame
+        mesh = to_file_frame(mesh, state.backbone_frame)
+    path = save_mesh(mesh, ctx.out_dir / "mesh.glb")
+    log.info("final mesh: %s%s", path, " (backbone frame)" if ctx.output.frame == "backbone" else "")
     if ctx.output.report:
         from ..report import make_report
         image = make_report(state, state.history, res=ctx.output.report_res, renderer=ctx.renderer)
