@@ -28,19 +28,26 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class UnprojectConfig:
-    """Direct unprojection of the backbone's MV images onto the mesh (the paper's ghosting baseline)."""
+class UnprojectionSettings:
+    """How MV images colour a mesh: shared by every enhancer that unprojects them
+    (``unproject``, ``appearance``), so each setting has one default, range and doc."""
 
     alpha_threshold: float = param(0.9608, "foreground if alpha > this (245/255, rounded up)", ge=0, lt=1)
-    erode_px: int = param(3, "erode each view's foreground mask before sampling (pixels)", ge=0)
+    erode_px: int = param(3, "erode each view's foreground mask before sampling (full-res pixels)", ge=0)
     min_cos: float = param(0.05, "views more grazing than this cosine give a vertex no colour", ge=0, lt=1)
-    cos_power: float = param(2.0, "weight = cos ** cos_power", ge=0)
-    depth_tol: float = param(0.01, "relative tolerance of the front-surface depth test", ge=0)
+    cos_power: float = param(2.0, "unprojection weight: cosine to the view raised to this power", ge=0)
+    depth_tol: float = param(0.01, "visibility: a vertex is in front if its depth <= the depth buffer "
+                                   "* (1 + this)", ge=0)
     # Deviation from the paper's P (which propagates neighbours' colours to vertices no view sees):
     # an LRM mesh already has colours there, a better guess than propagation (meshes without
     # colours still propagate). +0.3-0.5 dB 24-view PSNR on 4 GSO objects for both enhancers.
     keep_unseen: bool = param(True, "vertices no view colours keep the backbone's colour, whatever ran before "
                                     "(false: propagate neighbours' colours, as the paper)")
+
+
+@dataclass
+class UnprojectConfig(UnprojectionSettings):
+    """Direct unprojection of the backbone's MV images onto the mesh (the paper's ghosting baseline)."""
 
 
 def unproject_enhancer(state: State, cfg: UnprojectConfig | Mapping | None, ctx: StageContext) -> State:

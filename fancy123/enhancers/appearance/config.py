@@ -8,12 +8,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ...config import param
+from ..unproject import UnprojectionSettings
 
 
 @dataclass
-class AppearanceConfig:
+class AppearanceConfig(UnprojectionSettings):
     """One G x G x 2 offset grid per MV image, optimised so that the unprojected-then-re-rendered
-    mesh equals the warped images (paper sec. 3.3)."""
+    mesh equals the warped images (paper sec. 3.3); the unprojection settings are
+    :class:`UnprojectionSettings`."""
 
     # the paper's settings
     grid: int = param(20, "G, offset-grid nodes per side for a grid_ref_res view (one per 16 px)", ge=2)
@@ -24,12 +26,6 @@ class AppearanceConfig:
     w_rgb: float = param(1.0, "weight of the RGB term (re-rendered mesh vs warped images)", ge=0)
     w_alpha: float = param(1.0, "weight of the alpha term (mesh coverage vs warped alpha)", ge=0)
     w_smooth: float = param(0.001, "weight of the smoothness of the offset grids", ge=0)
-    erode_px: int = param(3, "erosion of the images' foreground before unprojection (full-res px)", ge=0)
-    alpha_threshold: float = param(0.9608, "foreground if alpha > this (245/255, rounded up)", ge=0, le=1)
-    min_cos: float = param(0.05, "views more grazing than this cosine give a vertex no colour", ge=0, lt=1)
-    cos_power: float = param(2.0, "unprojection weight: cosine to the view raised to this power", ge=0)
-    depth_tol: float = param(0.01, "visibility: a vertex is in front if its depth <= the depth buffer "
-                                   "* (1 + this)", ge=0)
     # ours
     opt_res: int = param(160, "optimise at most at this view size; fields stay in full-res pixels "
                               "(0 = full size)", ge=0)
@@ -42,5 +38,3 @@ class AppearanceConfig:
     cpu_threads: int = param(1, "torch threads for the loop on CPU (small ops: 1 is faster than 2; "
                                 "0 = as is)", ge=0)
     save_views: bool = param(True, "write the warped views as <stage>_views.png")
-    keep_unseen: bool = param(True, "vertices no view colours keep the backbone's colour, whatever ran before "
-                                    "(false: propagate neighbours' colours, as the paper)")
