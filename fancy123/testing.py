@@ -9,6 +9,8 @@ tool's code, imports it, and asks :func:`marker_centroid` where each colour ende
 """
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import torch
 import trimesh
@@ -47,3 +49,26 @@ def marker_centroid(vertices, colors, marker: str, tol: float = 0.25) -> np.ndar
     if not hit.any():
         raise ValueError(f"no vertex has the {marker} marker colour {MARKERS[marker]}")
     return v[hit].mean(axis=0)
+
+
+@contextlib.contextmanager
+def registered_conventions(*convs):
+    """Register :class:`fancy123.conventions.Convention` objects for the duration of a ``with``
+    block, as a plugin would (a runtime plugin on the process-wide manager), then remove them.
+    For tests that need a convention the core does not define."""
+    from .hookspecs import hookimpl
+    from .registry import get_plugin_manager
+
+    class _Conventions:
+        @hookimpl
+        def fancy123_register_conventions(self, register):
+            for conv in convs:
+                register(conv)
+
+    pm = get_plugin_manager()
+    name = "fancy123.testing:" + ",".join(c.name for c in convs)
+    pm.register(_Conventions(), name=name)
+    try:
+        yield
+    finally:
+        pm.unregister(name=name)

@@ -1,5 +1,5 @@
-"""Built-in conventions (InstantMesh, LGM, CRM, Unique3D), registered through the same hook a
-backbone plugin uses for its own."""
+"""The built-in convention (InstantMesh's, the default of the ``mesh`` and ``simulated``
+backbones), registered through the same hook a backbone plugin uses for its own."""
 from ..hookspecs import hookimpl
 
 

@@ -7,6 +7,7 @@ import fancy123
 from fancy123.conventions import INSTANTMESH, convention_names, get_convention
 from fancy123.registry import PluginError, conventions, get_plugin_manager, reset_plugin_manager
 from fancy123.state import InputError
+from fancy123.testing import registered_conventions
 
 
 @pytest.fixture
@@ -19,8 +20,15 @@ def fresh_plugins():
 def test_builtin_conventions_register_through_the_hook(fresh_plugins):
     impls = {i.plugin_name for i in fresh_plugins.hook.fancy123_register_conventions.get_hookimpls()}
     assert "fancy123.builtins.conventions" in impls
-    assert {"instantmesh", "lgm", "crm", "unique3d"} <= set(convention_names())
+    assert "instantmesh" in convention_names()  # the core keeps only this one; plugins add theirs
     assert get_convention("instantmesh") is INSTANTMESH
+
+
+def test_registered_conventions_helper_adds_and_removes(fresh_plugins):
+    mine = replace(INSTANTMESH, name="for_a_test")
+    with registered_conventions(mine):
+        assert get_convention("for_a_test") is mine
+    assert "for_a_test" not in convention_names()
 
 
 def test_a_plugin_adds_its_own_convention_without_touching_core(fresh_plugins):
@@ -58,5 +66,5 @@ def test_clashing_or_wrong_registrations_are_plugin_errors(fresh_plugins):
 
 
 def test_unknown_convention_names_the_known_ones(fresh_plugins):
-    with pytest.raises(InputError, match="unknown convention 'nope'; known: crm, instantmesh"):
+    with pytest.raises(InputError, match="unknown convention 'nope'; known: .*instantmesh"):
         get_convention("nope")

@@ -2,6 +2,8 @@
 unprojection and against the true misalignment the backbone keeps for evaluation. Most tests run
 at low resolution with the smooth warp alone (``LOW``); one runs at the backbone's realistic
 defaults."""
+from dataclasses import replace
+
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -10,11 +12,13 @@ from fancy123.backbones.config import SimulatedBackboneConfig
 from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
 from fancy123.config import ConfigError, documented
+from fancy123.conventions import INSTANTMESH
 from fancy123.enhancers.appearance import AppearanceConfig, appearance_enhancer, dense_field, grid_size, warp
 from fancy123.enhancers.appearance.enhancer import enhance_appearance
 from fancy123.enhancers.appearance.samples import Samples
 from fancy123.enhancers.unproject import unproject_enhancer
 from fancy123.state import InputError, State
+from fancy123.testing import registered_conventions
 
 LOW = {"view_res": 128, "remesh_faces": 12000, "input_res": 64, "distort": 0.0, "blur": 0.0, "flatten": 0.0,
        "geometry_smooth": 0.0, "mv_warp_fine_px": 0.0, "mv_color_jitter": 0.0, "mv_detail_noise": 0.0,
@@ -114,12 +118,31 @@ def test_zero_iterations_is_direct_unprojection(warped_state):
     torch.testing.assert_close(out.mesh.vertex_colors, direct.mesh.vertex_colors, atol=1e-5, rtol=0)
 
 
-@pytest.mark.parametrize("convention", ["lgm", "crm"])
-def test_other_conventions(example_object, convention):
-    state = _sim(example_object, convention=convention, view_res=72, remesh_faces=4000, mv_warp_px=1.5)
-    ctx = StageContext(progress=False)
-    ghost = unproject_enhancer(_copy(state), None, ctx).artifacts["mv_disagreement"]
-    out = appearance_enhancer(_copy(state), OmegaConf.create({"iterations": 30}), ctx)
+# Two layouts unlike InstantMesh's (the real ones live in the backbone plugins, which core tests
+# do not need): 4 perspective views in a row, absolute azimuths (LGM-like), and 6 orthographic
+# views on grey including top and bottom (CRM-like).
+_IDENTITY = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+OTHER_CONVENTIONS = {
+    "perspective_row": replace(INSTANTMESH, name="test_perspective_row", elevations=(0, 0, 0, 0),
+                               azimuths=(0, 90, 180, 270), distance=1.5, fov_y_deg=49.1, view_res=256,
+                               grid=(1, 4), input_distance=1.5, input_fov_y_deg=49.1, azimuth_absolute=True,
+                               mesh_to_project=_IDENTITY),
+    "orthographic_grey": replace(INSTANTMESH, name="test_orthographic_grey", elevations=(0, -89.9, 0, 0, 89.9, 0),
+                                 azimuths=(-90, 0, 180, 90, 0, 0), distance=2.0, fov_y_deg=None, ortho_extent=1.0,
+                                 view_res=256, background=(127 / 255,) * 3, grid=(1, 6), input_distance=2.0,
+                                 input_fov_y_deg=None, azimuth_absolute=True, mesh_to_project=_IDENTITY,
+                                 foreground_ratio=1.0),
+}
+
+
+@pytest.mark.parametrize("layout", sorted(OTHER_CONVENTIONS))
+def test_other_conventions(example_object, layout):
+    conv = OTHER_CONVENTIONS[layout]
+    with registered_conventions(conv):
+        state = _sim(example_object, convention=conv.name, view_res=72, remesh_faces=4000, mv_warp_px=1.5)
+        ctx = StageContext(progress=False)
+        ghost = unproject_enhancer(_copy(state), None, ctx).artifacts["mv_disagreement"]
+        out = appearance_enhancer(_copy(state), OmegaConf.create({"iterations": 30}), ctx)
     assert out.artifacts["mv_disagreement"] < ghost
 
 

@@ -1,6 +1,7 @@
 """Camera search on a real scan (the bundled lion, simulated backbone): it recovers a known input
 elevation, refuses an input it cannot match, and says when it is unsure."""
 import logging
+from dataclasses import replace
 
 import pytest
 import torch
@@ -8,9 +9,10 @@ import torch
 from fancy123.backbones.config import SimulatedBackboneConfig
 from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
-from fancy123.conventions import get_convention
+from fancy123.conventions import INSTANTMESH, get_convention
 from fancy123.enhancers.camera_search import CameraSearchConfig, camera_search_enhancer, search_camera
 from fancy123.state import InputError, State
+from fancy123.testing import registered_conventions
 
 LOW = {"view_res": 64, "remesh_faces": 12000, "input_res": 256, "distort": 0.0, "blur": 0.0}
 
@@ -48,10 +50,18 @@ def test_recovers_known_elevation(elevated, metric, weights_dir):
     assert 0 < out.artifacts["input_camera_confidence"] <= 1
 
 
+# A convention with absolute azimuths (LGM-like: 4 views at elevation 0, FOV 49.1, radius 1.5);
+# the real ones live in the backbone plugins, which the core tests do not need.
+ABSOLUTE = replace(INSTANTMESH, name="test_absolute_azimuth", elevations=(0, 0, 0, 0), azimuths=(0, 90, 180, 270),
+                   distance=1.5, fov_y_deg=49.1, view_res=256, grid=(1, 4), input_distance=1.5,
+                   input_fov_y_deg=49.1, azimuth_absolute=True, mesh_to_project=((1, 0, 0), (0, 1, 0), (0, 0, 1)))
+
+
 def test_absolute_azimuth_convention_searches_both_angles(example_object):
-    res = _sim(example_object, convention="lgm", input_elevation=10.0, input_res=128)
-    cfg = CameraSearchConfig(metric="mse", res=64, elevation_step=10, azimuth_step=10, fine_step=2, fine_span=4)
-    est = search_camera(res.state.mesh, res.state.input_image, get_convention("lgm"), cfg)
+    with registered_conventions(ABSOLUTE):
+        res = _sim(example_object, convention=ABSOLUTE.name, input_elevation=10.0, input_res=128)
+        cfg = CameraSearchConfig(metric="mse", res=64, elevation_step=10, azimuth_step=10, fine_step=2, fine_span=4)
+        est = search_camera(res.state.mesh, res.state.input_image, ABSOLUTE, cfg)
     assert est.evaluated > 19 * 36  # the coarse grid covers both angles
     assert abs(est.elevation - _true_elevation(res)) <= 3.0
     assert abs(est.azimuth) <= 3.0  # the simulated backbone rotates the input to azimuth 0
