@@ -72,3 +72,58 @@ def registered_conventions(*convs):
         yield
     finally:
         pm.unregister(name=name)
+
+
+# Short runs of each built-in enhancer, for backbone-plugin tests (seconds on a CPU).
+FAST_ENHANCER_SETTINGS = {
+    "appearance": {"iterations": 5, "opt_res": 64},
+    "camera_search": {"metric": "mse", "res": 32, "elevation_step": 30.0, "azimuth_step": 45.0, "fine_span": 0.0,
+                      "mv_fit_steps": 2, "mv_fit_res": 32, "fov_steps": 2},
+    "fidelity": {"iterations": 3, "opt_res": 64, "mv_res": 32},
+    "input_mse": {"iterations": 3, "opt_res": 64},
+    "geometry": {"rounds": 1, "steps": 2, "opt_res": 32},
+}
+
+
+def applicable_enhancers(backbone: str, settings) -> list[str]:
+    """Every registered enhancer that can apply to ``backbone`` with these validated settings
+    (its needs are provided and the backbone does not refuse it), in a workable order: those
+    that change the geometry first, then the colour stages."""
+    from .registry import build_registry
+    reg = build_registry()
+    comp = reg.get("backbone", backbone)
+    provided = comp.provided(settings)
+    refused = comp.refuses or {}
+    names = [n for n in reg.names("enhancer") if n not in refused
+             and (provided is None or reg.get("enhancer", n).needs <= provided)]
+    order = {"geometry": 0, "camera_search": 1, "unproject": 2, "appearance": 3, "input_mse": 4, "fidelity": 5}
+    return sorted(names, key=lambda n: (order.get(n, 6), n))
+
+
+def fast_settings(enhancers) -> dict:
+    """Dotted ``enhancers.<name>.<key>`` settings making each named enhancer's run short (only
+    the keys its registered settings class has)."""
+    import dataclasses
+
+    from .registry import build_registry
+    reg = build_registry()
+    out = {}
+    for n in enhancers:
+        cls = reg.get("enhancer", n).config
+        known = {f.name for f in dataclasses.fields(cls)} if cls is not None else set()
+        out.update({f"enhancers.{n}.{k}": v for k, v in FAST_ENHANCER_SETTINGS.get(n, {}).items() if k in known})
+    return out
+
+
+def view_match(mesh, views, background=(1.0, 1.0, 1.0)) -> tuple[float, float]:
+    """(silhouette IoU, RGB PSNR in dB) of ``mesh`` rendered at ``views.cameras`` against
+    ``views.images`` (alpha > 0.5 for the silhouettes; RGB composited on ``background`` for both)."""
+    from .render import render_rgba
+    with torch.no_grad():
+        rend = render_rgba(mesh, views.cameras, background=background)
+    a, b = rend[..., 3] > 0.5, views.images[..., 3] > 0.5
+    iou = float((a & b).sum()) / max(1.0, float((a | b).sum()))
+    bg = torch.tensor(background, dtype=views.images.dtype)
+    target = views.images[..., :3] * views.images[..., 3:] + bg * (1 - views.images[..., 3:])
+    mse = float(((rend[..., :3] - target) ** 2).mean())
+    return iou, float(10 * np.log10(1.0 / max(mse, 1e-12)))
