@@ -14,6 +14,9 @@ class MeshBackboneConfig:
 
     mesh: str = param("", "path of the mesh (OBJ/GLB/PLY)", required=True)
     views: str | None = param(None, "MV grid PNG, or a folder of per-view PNGs; null = none")
+    normals: str | None = param(None, "MV normal grid PNG in the views' layout (rgb = (n + 1) / 2, camera-space "
+                                      "OpenGL axes, e.g. InstantMesh's <name>_normal.png), or a folder of "
+                                      "per-view PNGs; needs views; null = none")
     convention: str = param("instantmesh", "whose layout and frame the files use (fancy123.conventions)")
     frame: str = param("convention", "convention: the mesh is in the backbone's own frame, as it writes it; "
                                      "project: already Y up with the input view on +Z",

@@ -13,7 +13,7 @@ import torch
 from ..components import RunResult, StageContext
 from ..config import validate
 from ..conventions import get_convention
-from ..io.images import load_input_image, load_mv_views
+from ..io.images import load_input_image, load_mv_views, load_normal_maps
 from ..io.mesh import load_mesh
 from ..state import InputError, Mesh, State, Views
 from .config import MeshBackboneConfig
@@ -40,6 +40,16 @@ def to_file_frame(mesh: Mesh, affine) -> Mesh:
     return mesh.with_(vertices=vertices, faces=faces)
 
 
+def world_normals(normals: torch.Tensor, cameras, source) -> torch.Tensor:
+    """Camera-space normal maps (N, H, W, 3) of ``cameras``' views turned into the project frame
+    (``n_world = R^T n_cam`` with R the world-to-camera rotation); zeros stay zero."""
+    if tuple(normals.shape[:3]) != (len(cameras), *cameras.resolution):
+        raise InputError(f"{source}: normal maps are {tuple(normals.shape[:3])} (views, height, width) but the MV "
+                         f"images are {(len(cameras), *cameras.resolution)}")
+    rot = cameras.world_to_cam[:, :3, :3].to(normals.dtype)  # (N, 3, 3)
+    return torch.einsum("nhwc,ncd->nhwd", normals, rot)
+
+
 def mesh_backbone(cfg: MeshBackboneConfig | Mapping, ctx: StageContext) -> RunResult:
     """The mesh and views the files hold, in the project frame. ``cfg``: the settings (a
     mapping of some of them is checked and completed with the defaults)."""
@@ -54,9 +64,13 @@ def mesh_backbone(cfg: MeshBackboneConfig | Mapping, ctx: StageContext) -> RunRe
         backbone_frame = np.eye(4)
         backbone_frame[:3, :3] = np.linalg.inv(conv.mesh_matrix())  # project -> the file's frame
     views = None
+    if cfg.normals and not cfg.views:
+        raise InputError("backbone.normals needs backbone.views (the MV images the normal maps belong to)")
     if cfg.views:
         images = load_mv_views(cfg.views, conv)
-        views = Views(images, conv.mv_cameras(res=images.shape[1]))
+        cameras = conv.mv_cameras(res=images.shape[1])
+        normals = world_normals(load_normal_maps(cfg.normals, conv), cameras, cfg.normals) if cfg.normals else None
+        views = Views(images, cameras, normals)
     if not cfg.input:
         raise InputError("backbone=mesh needs input=IMAGE (the RGBA picture the mesh was made from)")
     image = load_input_image(cfg.input, res=cfg.input_res, foreground_ratio=conv.foreground_ratio,

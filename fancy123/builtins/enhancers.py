@@ -2,6 +2,7 @@
 from ..enhancers.appearance.config import AppearanceConfig
 from ..enhancers.camera_search.config import CameraSearchConfig
 from ..enhancers.fidelity.config import FidelityConfig
+from ..enhancers.geometry.config import GeometryConfig
 from ..enhancers.input_mse import InputMSEConfig
 from ..enhancers.unproject import UnprojectConfig
 from ..hookspecs import hookimpl
@@ -10,6 +11,11 @@ from ..hookspecs import hookimpl
 def unproject(state, cfg, ctx):
     from ..enhancers.unproject import unproject_enhancer
     return unproject_enhancer(state, cfg, ctx)
+
+
+def geometry(state, cfg, ctx):
+    from ..enhancers.geometry import geometry_enhancer
+    return geometry_enhancer(state, cfg, ctx)
 
 
 def appearance(state, cfg, ctx):
@@ -36,6 +42,8 @@ def input_mse(state, cfg, ctx):
 def fancy123_register_enhancers(register):
     register("unproject", unproject, "direct unprojection of the MV images (ghosting baseline)", config=UnprojectConfig,
              needs={"views"})
+    register("geometry", geometry, "vertex positions fitted to the MV normal maps, with remeshing (SPEC sec. 4)",
+             config=GeometryConfig)
     register("appearance", appearance, "2D deformation of MV images, then unprojection (paper sec. 3.3)",
              config=AppearanceConfig, needs={"views"})
     register("camera_search", camera_search, "the input image's camera in the backbone's frame, with a confidence",

@@ -217,6 +217,48 @@ def load_mv_views(path: str | os.PathLike, conv: Convention) -> torch.Tensor:
     return tiles
 
 
+def load_normal_maps(path: str | os.PathLike, conv: Convention) -> torch.Tensor:
+    """Camera-space MV normal maps (N, res, res, 3) from a normal grid PNG in ``conv``'s layout
+    (as the paper's InstantMesh pipeline writes ``<name>_normal.png`` / ``_normal_rmbg.png``) or a
+    folder of per-view PNGs ``0.png, 1.png, ...``.
+
+    Encoding: ``rgb = (n + 1) / 2`` with ``n`` in the view's OpenGL camera axes (x right, y up,
+    +z toward the camera). A pixel holds a normal where the decoded vector has length 0.75-1.25
+    (a flat white or grey background decodes to length 1.73 or 0) and, in an RGBA file, alpha
+    > 0.5; elsewhere the result is zero. Normals are unit length."""
+    path = Path(path)
+    if path.is_dir():
+        files = sorted((p for p in path.iterdir() if p.suffix.lower() == ".png"), key=lambda p: (len(p.stem), p.stem))
+        if len(files) != conv.num_views:
+            raise InputError(f"{path}: holds {len(files)} normal images but convention {conv.name!r} has "
+                             f"{conv.num_views} views")
+        tiles = [read_image(f) for f in files]
+        if len({tuple(t.shape) for t in tiles}) != 1:
+            raise InputError(f"{path}: normal images differ in size or channels")
+        raw = torch.stack(tiles)
+    else:
+        if conv.grid is None:
+            raise InputError(f"convention {conv.name!r} has no saved grid layout; give a folder of "
+                             f"{conv.num_views} normal PNGs instead of {path}")
+        img = read_image(path)
+        rows, cols = conv.grid
+        if img.shape[0] % rows or img.shape[1] % cols or img.shape[0] // rows != img.shape[1] // cols:
+            raise InputError(f"{path}: normal grid is {img.shape[1]} wide x {img.shape[0]} high; convention "
+                             f"{conv.name!r} expects {rows} rows x {cols} columns of square tiles")
+        raw = split_grid(img, rows, cols)
+    if raw.shape[1] != raw.shape[2] or raw.shape[1] < MIN_TILE_PX:
+        raise InputError(f"{path}: normal tiles must be square and at least {MIN_TILE_PX} px, got "
+                         f"{raw.shape[2]} x {raw.shape[1]}")
+    n = raw[..., :3] * 2 - 1
+    length = n.norm(dim=-1)
+    valid = (length > 0.75) & (length < 1.25)
+    if raw.shape[-1] == 4:
+        valid &= raw[..., 3] > 0.5
+    if not bool(valid.any()):
+        raise InputError(f"{path}: no pixel decodes to a unit normal (expected rgb = (n + 1) / 2)")
+    return F.normalize(n, dim=-1, eps=1e-12) * valid[..., None]
+
+
 def _opaque_as_rgb(img: torch.Tensor) -> torch.Tensor:
     """An RGBA image whose alpha is opaque everywhere carries no mask: its RGB (the alpha then
     comes from the convention's background, as for RGB files)."""
