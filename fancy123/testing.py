@@ -127,3 +127,42 @@ def view_match(mesh, views, background=(1.0, 1.0, 1.0)) -> tuple[float, float]:
     target = views.images[..., :3] * views.images[..., 3:] + bg * (1 - views.images[..., 3:])
     mse = float(((rend[..., :3] - target) ** 2).mean())
     return iou, float(10 * np.log10(1.0 / max(mse, 1e-12)))
+
+
+def texture_vertex_colors(mesh) -> torch.Tensor:
+    """(V, 3) float colours of a UV-textured mesh sampled bilinearly at each vertex's UV (UV
+    origin bottom-left, texture row 0 at the top): the vertex-colour version of a scan."""
+    uv = mesh.uv * 2 - 1
+    grid = torch.stack([uv[:, 0], -uv[:, 1]], -1)[None, None]
+    tex = mesh.texture.permute(2, 0, 1)[None]
+    return torch.nn.functional.grid_sample(tex, grid, align_corners=False)[0, :, 0].T.clamp(0, 1)
+
+
+def straight_rgba(rgba: torch.Tensor, background=(1.0, 1.0, 1.0)) -> torch.Tensor:
+    """A render composited on ``background`` (H, W, 4) as straight-alpha RGBA (what a user's
+    cut-out picture holds): the background is taken out where pixels are partly covered."""
+    a = rgba[..., 3:]
+    bg = torch.tensor(background, dtype=rgba.dtype)
+    rgb = torch.where(a > 1e-4, (rgba[..., :3] - bg * (1 - a)) / a.clamp_min(1e-4), torch.zeros_like(rgba[..., :3]))
+    return torch.cat([rgb.clamp(0, 1), a], -1)
+
+
+@contextlib.contextmanager
+def stand_in_checkout(folder, files):
+    """A folder with empty files at the given relative paths (module names of an upstream tool
+    that is not installable here), for run-mode tests that must get past the import to reach
+    the weights check; the imported top-level packages are forgotten afterwards."""
+    from pathlib import Path
+    import sys
+    folder = Path(folder)
+    for rel in files:
+        (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+        (folder / rel).write_text("")
+    tops = {Path(rel).parts[0].removesuffix(".py") for rel in files}
+    try:
+        yield folder
+    finally:
+        for name in [m for m in sys.modules if m.split(".")[0] in tops]:
+            del sys.modules[name]
+        while str(folder) in sys.path:
+            sys.path.remove(str(folder))
