@@ -57,9 +57,7 @@ class Hunyuan3DConfig:
 
 
 def provides(cfg) -> set[str]:
-    """MV images when <outputs>/<sample>/fancy123_views.png (+ .json, the paint stage's views that
-    backbone.run=true saves) is there or backbone.views=true; never with backbone.views=false or a
-    shape-only run (backbone.texture=false)."""
+    """MV images when <outputs>/<sample>/fancy123_views.png + .json is there (run=true with texture writes it) or views=true."""
     if cfg.views is False:
         return set()
     if cfg.views or (cfg.run and cfg.texture):

@@ -47,8 +47,7 @@ class SF3DConfig:
 
 
 def provides(cfg) -> set[str]:
-    """MV images only when a views file <outputs>/<sample>/fancy123_views.png (+ .json) is there or
-    backbone.views=true (SF3D renders none, its run mode saves none); never with backbone.views=false."""
+    """MV images only from a supplied <outputs>/<sample>/fancy123_views.png + .json (SF3D renders none) or views=true."""
     if cfg.views is False:
         return set()
     if cfg.views:

@@ -52,8 +52,7 @@ class TrellisConfig:
 
 
 def provides(cfg) -> set[str]:
-    """MV images when <outputs>/<sample>/fancy123_views.png (+ .json, written by backbone.run=true) is
-    there or backbone.views=true; never with backbone.views=false."""
+    """MV images when <outputs>/<sample>/fancy123_views.png + .json is there (run=true writes it) or views=true."""
     if cfg.views is False:
         return set()
     if cfg.views or cfg.run:
