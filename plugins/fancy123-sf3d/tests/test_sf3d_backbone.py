@@ -20,7 +20,7 @@ from fancy123.metrics.image import psnr, silhouette_iou
 from fancy123.pipeline import run_pipeline
 from fancy123.render import render_rgba
 from fancy123.state import InputError
-from fancy123.testing import marker_centroid, marker_mesh
+from fancy123.testing import applicable_enhancers, fast_settings, marker_centroid, marker_mesh
 
 pytest.importorskip("fancy123_sf3d", reason="pip install -e plugins/fancy123-sf3d")
 from fancy123_sf3d import SF3DConfig, provides  # noqa: E402
@@ -120,15 +120,14 @@ def test_sf3d_frame_marker_lands_front_top_right(tmp_path):
 
 def test_sf3d_runs_every_applicable_enhancer(tmp_path, lion):
     write_sample(tmp_path / "0", lion)
-    cfg = compose_run(f"backbone.outputs={tmp_path}", "enhancers=[unproject,appearance,camera_search,fidelity,input_mse]",
-                      "enhancers.appearance.iterations=2", "enhancers.appearance.opt_res=64",
-                      "enhancers.camera_search.res=32", "enhancers.camera_search.elevation_step=15",
-                      "enhancers.camera_search.fine_span=0", "enhancers.camera_search.metric=mse",
-                      "enhancers.fidelity.iterations=2", "enhancers.fidelity.opt_res=64",
-                      "enhancers.input_mse.iterations=2", "enhancers.input_mse.opt_res=64")
-    result = run_pipeline(cfg)
-    assert [r.name for r in result.history] == ["backbone", "unproject", "appearance", "camera_search", "fidelity",
-                                                "input_mse"]
+    # geometry fits MV normal maps, which this tool does not give (left out while its registration
+    # does not declare needs={"normals"})
+    names = [n for n in applicable_enhancers("sf3d", SF3DConfig(outputs=str(tmp_path))) if n != "geometry"]
+    assert {"unproject", "appearance", "camera_search", "fidelity", "input_mse"} <= set(names), names
+    short = {**fast_settings(names), **{}}
+    result = run_pipeline(compose_run(f"backbone.outputs={tmp_path}", f"enhancers=[{','.join(names)}]",
+                                      *(f"{k}={v}" for k, v in short.items())))
+    assert [r.name for r in result.history] == ["backbone", *names]
     assert result.state.mesh.vertex_colors is not None and torch.isfinite(result.state.mesh.vertices).all()
 
 
