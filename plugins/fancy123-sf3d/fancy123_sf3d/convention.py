@@ -40,7 +40,8 @@ SF3D = Convention(
     name="sf3d", elevations=(0, 0, 0, 0), azimuths=(0, 90, 180, 270), distance=INPUT_DISTANCE,
     fov_y_deg=INPUT_FOV_Y, ortho_extent=None, view_res=256, background=(1.0, 1.0, 1.0), grid=(1, 4),
     input_distance=INPUT_DISTANCE, input_fov_y_deg=INPUT_FOV_Y,
-    # The mesh is made in the input camera's frame: azimuth 0 is the input view.
+    # Azimuth 0 is the input view (default_cond_c2w). The model is always told elevation 0, so
+    # a tilted picture's elevation is not known in its frame: treated as absolute (searched).
     elevation_absolute=True, azimuth_absolute=False,
     mesh_to_project=SF3D_TO_PROJECT, foreground_ratio=FOREGROUND_RATIO,
     notes="no MV images; mesh.glb PBR (albedo + normal map JPEG), Y up with the input on -Z; input camera "

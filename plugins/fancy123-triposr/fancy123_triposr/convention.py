@@ -50,8 +50,9 @@ TRIPOSR = Convention(
     name="triposr", elevations=(0, 0, 0, 0), azimuths=(0, 90, 180, 270), distance=RENDER_DISTANCE,
     fov_y_deg=RENDER_FOV_Y, ortho_extent=None, view_res=RENDER_RES, background=(1.0, 1.0, 1.0), grid=(1, 4),
     input_distance=RENDER_DISTANCE, input_fov_y_deg=RENDER_FOV_Y,
-    # The mesh is in the input camera's frame: azimuth 0 is the input view, so only the
-    # elevation (0 by construction; searched in case the picture was re-cropped) is unknown.
+    # Azimuth 0 is the input view (the azimuth-0 render reproduces it). Whether the output's up
+    # follows the input camera's tilt is not stated in the code (TSR takes no camera input), so
+    # the elevation is treated as absolute: camera search looks for it.
     elevation_absolute=True, azimuth_absolute=False,
     mesh_to_project=TRIPOSR_TO_PROJECT, foreground_ratio=FOREGROUND_RATIO,
     notes="no MV images saved; run mode writes fancy123_views.png: 1 x 4 NeRF renders 256^2 at az 0/90/180/270, "
