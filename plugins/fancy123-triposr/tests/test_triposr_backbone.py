@@ -87,6 +87,32 @@ def test_triposr_files_import_into_the_project_frame_and_match_their_views(tmp_p
                        to_triposr(lion.vertices.numpy()), atol=1e-5) and np.allclose(back @ back.T, np.eye(3))
 
 
+def test_triposr_baked_texture_obj(tmp_path):
+    """--bake-texture: xatlas.export writes an OBJ with positions, UVs and normals but no material,
+    and run.py saves texture.png beside it, flipped top-to-bottom from the bake (so row 0 is v = 1,
+    the usual image orientation for OBJ UVs)."""
+    scan = load_gso_object(paths.EXAMPLE_OBJECT, radius=0.6)
+    folder = tmp_path / "0"
+    write_sample(folder, scan.with_(vertex_colors=sample_texture(scan.texture, scan.uv)), views=False)
+    v, uv, f = to_triposr(scan.vertices.numpy()), scan.uv.numpy(), scan.faces.numpy() + 1
+    n = scan.vertex_normals().numpy()
+    lines = [f"v {a:.7f} {b:.7f} {c:.7f}" for a, b, c in v] + [f"vt {a:.7f} {b:.7f}" for a, b in uv]
+    lines += [f"vn {a:.6f} {b:.6f} {c:.6f}" for a, b, c in to_triposr(n)]
+    lines += [f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}" for a, b, c in f]
+    (folder / "mesh.obj").write_text("\n".join(lines) + "\n")
+    Image.fromarray((scan.texture.numpy() * 255 + 0.5).astype(np.uint8)).save(folder / "texture.png")
+    with torch.no_grad():
+        tiles = render_rgba(scan, Cameras.from_orbit([0] * 4, AZ, DIST, RES, fov_y_deg=FOV))[..., :3]
+    write_views(folder, tiles, [0] * 4, AZ, DIST, fov_y_deg=FOV, background=(1, 1, 1), source="test")
+    state = triposr_backbone(TripoSRConfig(outputs=str(tmp_path), input_res=32), StageContext()).state
+    assert state.mesh.texture is not None and state.mesh.vertex_colors is None
+    assert torch.allclose(state.mesh.vertices, scan.vertices, atol=1e-5)
+    with torch.no_grad():
+        renders = render_rgba(state.mesh, state.views.cameras, background=(1, 1, 1))
+    assert silhouette_iou(renders[..., 3], state.views.images[..., 3]) >= 0.98
+    assert psnr(renders[..., :3], state.views.images[..., :3]) >= 30  # textured
+
+
 def test_triposr_frame_marker_lands_front_top_right(tmp_path):
     marker = marker_mesh(subdivisions=3)
     write_sample(tmp_path / "0", marker, views=False)
