@@ -159,10 +159,14 @@ def stand_in_checkout(folder, files):
         (folder / rel).parent.mkdir(parents=True, exist_ok=True)
         (folder / rel).write_text("")
     tops = {Path(rel).parts[0].removesuffix(".py") for rel in files}
+
+    def forget():  # e.g. a namespace package of the same name found earlier on sys.path
+        for name in [m for m in sys.modules if m.split(".")[0] in tops]:
+            del sys.modules[name]
+    forget()
     try:
         yield folder
     finally:
-        for name in [m for m in sys.modules if m.split(".")[0] in tops]:
-            del sys.modules[name]
+        forget()
         while str(folder) in sys.path:
             sys.path.remove(str(folder))

@@ -49,8 +49,9 @@ class InstantMeshConfig:
 
 
 def provides(cfg) -> set[str]:
-    """MV images always (both layouts save the grid); MV normal maps with the paper layout when
-    its ``<sample>_normal.png`` is there (run mode writes the stock layout: no normals)."""
+    """MV images always; MV normal maps too with the paper layout's <sample>_normal.png.
+
+    Both layouts save the MV grid; run mode writes the stock layout (no normals)."""
     from .importer import resolve_layout, sample_files
     if cfg.run or not cfg.outputs or resolve_layout(cfg) != "fancy123":
         return {"views"}

@@ -2,8 +2,6 @@
 from the bundled lion scan (stock run.py: vertex-colour OBJ and --export_texmap; the Fancy123
 paper pipeline: Y-up OBJ and <n>_normal.png), the frame checked with the marker object, and
 the run-mode error paths."""
-import sys
-
 import numpy as np
 import pytest
 import torch
@@ -19,7 +17,8 @@ from fancy123.paths import EXAMPLE_OBJECT, REPO_ROOT
 from fancy123.registry import build_registry
 from fancy123.render import render_normals, render_rgba
 from fancy123.state import InputError
-from fancy123.testing import (applicable_enhancers, fast_settings, marker_centroid, marker_mesh, view_match)
+from fancy123.testing import (applicable_enhancers, fast_settings, marker_centroid, marker_mesh, stand_in_checkout,
+                              view_match)
 from fancy123_instantmesh import InstantMeshConfig
 from fancy123_instantmesh.importer import import_sample
 
@@ -196,20 +195,12 @@ def test_run_mode_error_paths(tmp_path, monkeypatch):
     with pytest.raises(InputError, match=r"git clone https://github.com/TencentARC/InstantMesh") as err:
         generate(InstantMeshConfig(package_path=str(empty), **base), ctx)
     assert "\n" not in str(err.value)
-    # a stand-in checkout with the module names (the real code is not installable here)
-    for mod in ("src/__init__.py", "src/utils/__init__.py", "src/utils/camera_util.py", "src/utils/train_util.py",
-                "src/utils/mesh_util.py", "src/utils/infer_util.py", "configs/instant-mesh-large.yaml"):
-        (tmp_path / "repo" / mod).parent.mkdir(parents=True, exist_ok=True)
-        (tmp_path / "repo" / mod).write_text("")
-    try:
+    files = ["src/__init__.py", "src/utils/__init__.py", "src/utils/camera_util.py", "src/utils/train_util.py",
+             "src/utils/mesh_util.py", "src/utils/infer_util.py", "configs/instant-mesh-large.yaml"]
+    with stand_in_checkout(tmp_path / "repo", files) as repo:  # the module names only: the code is not installable
         with pytest.raises(InputError, match=r"instant_mesh_large.ckpt from https://huggingface.co/TencentARC/"
                                              r"InstantMesh .*backbone.weights=DIR") as err:
-            generate(InstantMeshConfig(package_path=str(tmp_path / "repo"), **base), ctx)
+            generate(InstantMeshConfig(package_path=str(repo), **base), ctx)
         assert "\n" not in str(err.value)
         with pytest.raises(InputError, match="lacks diffusion_pytorch_model.bin"):
-            generate(InstantMeshConfig(package_path=str(tmp_path / "repo"), weights=str(empty), **base), ctx)
-    finally:
-        for name in [m for m in sys.modules if m == "src" or m.startswith("src.")]:
-            del sys.modules[name]
-        if str(tmp_path / "repo") in sys.path:
-            sys.path.remove(str(tmp_path / "repo"))
+            generate(InstantMeshConfig(package_path=str(repo), weights=str(empty), **base), ctx)

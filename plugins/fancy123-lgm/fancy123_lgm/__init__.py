@@ -54,8 +54,9 @@ def views_folder(cfg) -> Path | None:
 
 
 def provides(cfg) -> set[str]:
-    """MV images when the views file is there (or required, or the run mode writes it); none
-    with backbone.views=false."""
+    """MV images when <outputs>/<sample>_views/ holds the views file (run=true writes it) or views=true.
+
+    None with backbone.views=false."""
     from fancy123.backbones.views_file import has_views
     if cfg.views is False:
         return set()

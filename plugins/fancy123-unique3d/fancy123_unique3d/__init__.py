@@ -55,7 +55,7 @@ def sample_folder(cfg) -> Path | None:
 
 
 def provides(cfg) -> set[str]:
-    """MV images when the views file is there (or required, or the run mode writes it)."""
+    """MV images when <outputs>/<sample>/fancy123_views.png + .json is there (run=true writes it) or views=true."""
     from fancy123.backbones.views_file import has_views
     if cfg.views is False:
         return set()
