@@ -5,6 +5,8 @@ centre crop, an overlay of the input on the input-view render (half each) and th
 ``1 - min(1, 3 |input - render|)`` per channel (white where they agree). Reading the overlay and
 difference rows of the stages before and after ``fidelity`` shows what the deformation fixed.
 The header names the input camera and the search's confidence when a camera search ran.
+When a ``geometry`` stage ran, one more row shows every stage's normals at the first MV view
+beside that view's target normal map (input column), both as ``(n + 1) / 2`` in camera axes.
 """
 from __future__ import annotations
 
@@ -61,8 +63,35 @@ def camera_line(state: State, records: list[StageRecord]) -> str:
             f"confidence {est.confidence:.2f}, silhouette IoU {est.iou:.3f}" + ("; " + est.notes[0] if est.notes else ""))
 
 
+NORMAL_ROW = "normals, MV view 0 (input column: target)"
+
+
+def _normal_tile(normals: torch.Tensor, cameras: Cameras, res: int) -> np.ndarray:
+    """World normals (1, H, W, 3) of view 0 shown as (n_cam + 1) / 2 on white, ``res`` px."""
+    n = normals[0] @ cameras.world_to_cam[0, :3, :3].T.to(normals)
+    covered = normals[0].norm(dim=-1, keepdim=True) > 0.5
+    img = torch.where(covered, (n + 1) / 2, torch.ones_like(n))
+    return _area(img.float(), res).clamp(0, 1).cpu().numpy()
+
+
+def _normal_row(state: State, records: list[StageRecord], res: int, renderer) -> list[np.ndarray] | None:
+    """The normal-map row (input column first), or None when no geometry stage ran."""
+    views = state.views
+    if "geometry" not in [r.name for r in records] or views is None or views.normals is None:
+        return None
+    from .render import render_normals
+
+    cam = views.cameras[0:1].to(state.device)
+    row = [_normal_tile(views.normals[:1].to(state.device), cam, res)]
+    with torch.no_grad():
+        for rec in records:
+            row.append(_normal_tile(render_normals(rec.mesh.to(state.device), cam, renderer=renderer), cam, res))
+    return row
+
+
 def make_report(state: State, records: list[StageRecord], res: int = 256, renderer=None) -> Image.Image:
-    """Columns: input image, then each stage; rows: :data:`ROWS`."""
+    """Columns: input image, then each stage; rows: :data:`ROWS` (and :data:`NORMAL_ROW` after a
+    geometry stage)."""
     cams = report_cameras(state, res)
     inp = state.input_image.detach().cpu().float()
     rgb = inp[..., :3] * inp[..., 3:] + (1 - inp[..., 3:])
@@ -75,9 +104,15 @@ def make_report(state: State, records: list[StageRecord], res: int = 256, render
     for rec in records:
         columns.append((f"{rec.name} ({rec.mesh.num_faces // 1000}k f, {rec.seconds:.1f}s)",
                         _render_tiles(rec.mesh.to(state.device), cams, res, renderer, inp_full)))
+    rows = list(ROWS)
+    normal_row = _normal_row(state, records, res, renderer)
+    if normal_row is not None:
+        rows.append(NORMAL_ROW)
+        for (_, tiles), tile in zip(columns, normal_row):
+            tiles.append(tile)
     header = camera_line(state, records)
     top = LABEL_H * (2 if header else 1)
-    width, height = res * len(columns), top + len(ROWS) * res
+    width, height = res * len(columns), top + len(rows) * res
     canvas = Image.new("RGB", (width, height), "white")
     draw = ImageDraw.Draw(canvas)
     if header:
@@ -86,6 +121,6 @@ def make_report(state: State, records: list[StageRecord], res: int = 256, render
         draw.text((c * res + 4, top - LABEL_H + 4), label, fill=(0, 0, 0))
         for r, tile in enumerate(tiles):
             canvas.paste(Image.fromarray((tile * 255 + 0.5).astype(np.uint8)), (c * res, top + r * res))
-    for r, name in enumerate(ROWS):
+    for r, name in enumerate(rows):
         draw.text((4, top + r * res + 4), name, fill=(90, 90, 90))
     return canvas
