@@ -31,7 +31,9 @@ from .importer import paint_frame
 
 TOOL = "Hunyuan3D-2"
 HUB_REPO = "tencent/Hunyuan3D-2"
-SHAPE_FILES = ("hunyuan3d-dit-v2-0/config.yaml",)
+# hy3dgen/shapegen/utils.py smart_load_model: <path>/<subfolder>/config.yaml and model.fp16.safetensors
+# (use_safetensors=True, variant "fp16", the defaults of Hunyuan3DDiTPipeline.from_pretrained)
+SHAPE_FILES = ("hunyuan3d-dit-v2-0/config.yaml", "hunyuan3d-dit-v2-0/model.fp16.safetensors")
 PAINT_FILES = ("hunyuan3d-paint-v2-0", "hunyuan3d-delight-v2-0")
 INSTALL = ("Hunyuan3D-2's code (git clone https://github.com/Tencent/Hunyuan3D-2; pip install -r requirements.txt "
            "and pip install -e . there; for painting also build hy3dgen/texgen/custom_rasterizer and "
@@ -102,7 +104,16 @@ def generate(cfg, ctx) -> Path:
         mesh = shapegen.FaceReducer()(mesh, max_facenum=cfg.max_faces)
         export(mesh, folder / "mesh.glb")
         if texgen is not None:
-            paint = texgen.Hunyuan3DPaintPipeline.from_pretrained(weights)
+            if Path(weights).is_dir():
+                # Hunyuan3DPaintPipeline.from_pretrained only resolves hub ids (a local folder
+                # raises FileNotFoundError there); its config takes the two model folders.
+                pipelines = import_upstream("hy3dgen.texgen.pipelines", cfg.package_path, TOOL, INSTALL)
+                config = pipelines.Hunyuan3DTexGenConfig(str(Path(weights) / "hunyuan3d-delight-v2-0"),
+                                                         str(Path(weights) / "hunyuan3d-paint-v2-0"))
+                config.device = device
+                paint = texgen.Hunyuan3DPaintPipeline(config)
+            else:  # allow_download: the hub id, fetched by the upstream loader
+                paint = texgen.Hunyuan3DPaintPipeline.from_pretrained(weights)
             captured: dict = {}
             bake = paint.bake_from_multiview
 

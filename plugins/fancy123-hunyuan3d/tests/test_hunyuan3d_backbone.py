@@ -145,13 +145,14 @@ def test_hunyuan3d_run_mode_says_what_is_missing(tmp_path, monkeypatch, lion):
     monkeypatch.setenv("HY3DGEN_MODELS", str(tmp_path / "empty_hy3dgen"))
     run = dict(run=True, outputs=str(tmp_path / "out"), input=str(tmp_path / "in" / "input.png"))
     with pytest.raises(InputError, match=r"^Hunyuan3D-2 weights not found: put hunyuan3d-dit-v2-0/config\.yaml, "
-                                         r"hunyuan3d-paint-v2-0, hunyuan3d-delight-v2-0 from "
+                                         r"hunyuan3d-dit-v2-0/model\.fp16\.safetensors, hunyuan3d-paint-v2-0, hunyuan3d-delight-v2-0 from "
                                          r"https://huggingface\.co/tencent/Hunyuan3D-2 .*backbone\.weights=DIR") as err:
         hunyuan3d_backbone(Hunyuan3DConfig(**run), StageContext())
     assert "\n" not in str(err.value)
     models = tmp_path / "empty_hy3dgen" / "tencent" / "Hunyuan3D-2" / "hunyuan3d-dit-v2-0"
     models.mkdir(parents=True)
     (models / "config.yaml").write_text("")
+    (models / "model.fp16.safetensors").write_bytes(b"")
     (tmp_path / "no_code").mkdir()
     # a shape-only run needs only the shape model, found in hy3dgen's own cache; then the code is missing
     with pytest.raises(InputError, match=r"^Hunyuan3D-2 run mode needs the upstream code: Hunyuan3D-2's code \(git "
