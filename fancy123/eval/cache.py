@@ -4,9 +4,12 @@ A row is reused only when nothing it depends on changed:
 
 - ``config``: the resolved run config with ``eval`` and ``data``, less what only picks
   objects or runs the job (``data.names``, ``data.shard``, ``data.num_shards``, ``hydra``,
-  ``progress``, and ``backbone.object``, which evaluation sets per object), so sharded and
+  ``progress``, and ``backbone.object``, ``backbone.sample``, ``backbone.input`` and
+  ``input``, which evaluation sets per object), so sharded and
   resumed runs share rows;
 - ``object``: the name and a digest of the contents of every file in the object's folder;
+- ``outputs`` (a backbone's real outputs, import mode): the contents of the object's sample
+  files under ``backbone.outputs`` and of its input picture under ``data.inputs``;
 - ``code``: :func:`code_version`, the package version with a digest of its source, plus the
   versions of the libraries that compute the numbers and the source of plugin components the
   run uses;
@@ -29,7 +32,8 @@ import fancy123
 from ..registry import Registry
 
 SELECTION_KEYS = ("names", "shard", "num_shards")  # data.* keys that pick objects, not change a row
-JOB_KEYS = ("hydra", "progress")
+JOB_KEYS = ("hydra", "progress", "input")  # input: evaluation sets it per object (import mode)
+PER_OBJECT_BACKBONE_KEYS = ("object", "sample", "input")  # backbone.* keys evaluation sets per object
 LIBRARIES = ("torch", "numpy", "scipy", "kornia", "numba", "trimesh", "omegaconf")
 PACKAGE_DIR = Path(fancy123.__file__).resolve().parent
 
@@ -126,7 +130,8 @@ def run_config(cfg: DictConfig) -> dict:
         for k in SELECTION_KEYS:
             c["data"].pop(k, None)
     if isinstance(c.get("backbone"), dict):
-        c["backbone"].pop("object", None)
+        for k in PER_OBJECT_BACKBONE_KEYS:
+            c["backbone"].pop(k, None)
     return c
 
 
@@ -141,6 +146,13 @@ def run_parts(cfg: DictConfig, registry: Registry, metrics: dict) -> dict:
 def key_parts(shared: dict, name: str, obj_dir: Path) -> dict:
     """All parts of one object's key: ``shared`` (:func:`run_parts`) plus the object's own."""
     return {**shared, "object": _digest([name, object_digest(obj_dir)])}
+
+
+def outputs_digest(name: str, outputs: Path, files: list[Path], picture: Path) -> str:
+    """The ``outputs`` part of an imported backbone's key: the contents of the object's sample
+    ``files`` (paths relative to ``outputs``) and of its input ``picture``."""
+    seen = _files_digest([picture], picture.parent) if picture.is_file() else "no picture"
+    return _digest([name, _files_digest(sorted(files), Path(outputs)), seen])
 
 
 def cache_key(parts: dict) -> str:

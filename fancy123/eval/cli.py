@@ -1,4 +1,7 @@
-"""``fancy123-eval``: evaluate backbone + enhancers over a dataset (a Hydra app, multirun-able)."""
+"""``fancy123-eval``: evaluate backbone + enhancers over a dataset (a Hydra app, multirun-able).
+
+Subcommands: ``fancy123-eval closure ...`` (:mod:`.analysis`), ``fancy123-eval inputs ...``
+(the input pictures to run a backbone on, :mod:`.imported`)."""
 from __future__ import annotations
 
 import sys
@@ -8,6 +11,9 @@ def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "closure":
         from .analysis import closure_command
         sys.exit(closure_command(sys.argv[2:]))
+    if len(sys.argv) > 1 and sys.argv[1] == "inputs":
+        from .imported import inputs_command
+        sys.exit(inputs_command(sys.argv[2:]))
     from ..cli import precheck, run_hydra_app
 
     precheck(sys.argv[1:], "fancy123-eval")
@@ -17,7 +23,9 @@ def main() -> None:
 def _evaluate_task(cfg, run_dir: str) -> None:
     from .runner import evaluate
     summary = evaluate(cfg, run_dir)
-    print(f"evaluated {summary['objects']} objects -> {run_dir}/summary.json")
+    skipped = summary.get("skipped") or {}
+    print(f"evaluated {summary['objects']} objects -> {run_dir}/summary.json"
+          + (f" (skipped {len(skipped)} without usable backbone outputs: {', '.join(skipped)})" if skipped else ""))
 
 
 if __name__ == "__main__":

@@ -17,6 +17,11 @@ class EvalConfig:
     metrics: list[str] = param(["psnr", "ssim", "lpips", "cd", "fscore", "normal_err"],
                                "registered metrics to compute (`fancy123 plugins`); fid and clip need their weights")
     samples: int = param(100000, "surface points for Chamfer distance / F-score", ge=100)
+    align: str = param("auto", "a backbone's real outputs (import mode): how the scan is moved into its frame, "
+                               "input_camera (where an input-aligned backbone puts the input view), camera_search "
+                               "(found on the imported mesh), or auto (input_camera when the convention is "
+                               "input-aligned, else camera_search); then its bounding box is fitted to the mesh's",
+                       choices=["auto", "input_camera", "camera_search"])
 
 
 @dataclass
@@ -28,3 +33,5 @@ class DataConfig:
     names: list[str] | None = param(None, "object names; null = every object under root")
     shard: int = param(0, "evaluate names[shard::num_shards] (split a dataset over jobs)", ge=0)
     num_shards: int = param(1, "number of shards", ge=1)
+    inputs: str | None = param(None, "a backbone's real outputs (import mode): the folder of input pictures "
+                                     "`fancy123-eval inputs` wrote (<name>.png, inputs.json) and the backbone was run on")

@@ -22,6 +22,7 @@ from ..registry import Registry, build_registry
 from ..state import InputError
 from . import cache
 from .config import DataConfig, EvalConfig
+from .imported import InputSet, MissingOutputs, align_ground_truth, is_import_backbone, read_picture, sample_files
 from .protocol import Evaluator, on_white, protocol_cameras
 
 log = logging.getLogger(__name__)
@@ -84,14 +85,64 @@ def metrics_by_kind(names: list[str], registry: Registry) -> dict[str, dict]:
     return out
 
 
-def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
-                    protocol: EvalConfig | None = None) -> list[dict]:
-    """Rows (one per stage) of metrics for one object; writes ``row.png`` for the grid and,
-    with dataset metrics, their features (``features.npz``).
-    ``protocol``: the checked ``eval`` settings (None: checked here)."""
+def import_inputs(cfg: DictConfig, registry: Registry, data: DataConfig) -> InputSet | None:
+    """For a backbone that imports a tool's outputs (:mod:`fancy123.eval.imported`), the input
+    pictures its outputs were made from (``data.inputs``); None for a ground-truth backbone."""
+    if not is_import_backbone(registry.get("backbone", cfg.backbone.name)):
+        return None
+    name = cfg.backbone.name
+    outputs = cfg.backbone.get("outputs")
+    if not outputs and not cfg.backbone.get("run"):
+        raise ConfigError(f"backbone.outputs: set it to the folder backbone {name!r} wrote, one sample per object "
+                          f"name, to evaluate its outputs (or backbone=simulated)")
+    if outputs and not Path(outputs).is_dir():
+        raise InputError(f"backbone.outputs={outputs}: folder not found")
+    if not data.inputs:
+        raise ConfigError(f"data.inputs: set it to the folder of input pictures `fancy123-eval inputs` wrote and "
+                          f"backbone {name!r} was run on")
+    inputs = InputSet.read(data.inputs)
+    conv = cfg.backbone.get("convention")
+    if isinstance(conv, str) and conv != inputs.convention:
+        log.warning("data.inputs=%s were rendered in %s's input optics, backbone %r uses %s's", data.inputs,
+                    inputs.convention, name, conv)
+    return inputs
+
+
+def _with_first_sample(cfg: DictConfig, registry: Registry) -> DictConfig:
+    """``cfg`` with ``backbone.sample`` set to the first selected object for a backbone that
+    imports outputs, so the check before any object sees what a sample provides (its views)."""
+    try:
+        if not is_import_backbone(registry.get("backbone", cfg.backbone.name)) or not cfg.data.root:
+            return cfg
+        names = object_names(Path(cfg.data.root), cfg.data.names)
+    except Exception:  # check_settings reports what is wrong
+        return cfg
     cfg = cfg.copy()
     OmegaConf.set_struct(cfg, False)
-    cfg.backbone.object = str(obj_dir)
+    cfg.backbone.sample = names[0]
+    return cfg
+
+
+def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
+                    protocol: EvalConfig | None = None, inputs: InputSet | None = None) -> list[dict]:
+    """Rows (one per stage) of metrics for one object; writes ``row.png`` for the grid and,
+    with dataset metrics, their features (``features.npz``).
+    ``protocol``: the checked ``eval`` settings (None: checked here). ``inputs``: for a
+    backbone's real outputs (:func:`import_inputs`), the pictures they were made from; the
+    object's sample is ``backbone.sample=<name>``, its scan is loaded here (evaluation only)
+    and MissingOutputs is raised when the sample cannot be imported."""
+    cfg = cfg.copy()
+    OmegaConf.set_struct(cfg, False)
+    scan = None
+    if inputs is None:
+        cfg.backbone.object = str(obj_dir)
+    else:
+        from ..io.mesh import load_gso_object
+        cfg.backbone.sample = name
+        cfg.input = str(inputs.picture(name))
+        if "input" in cfg.backbone:
+            cfg.backbone.input = cfg.input
+        scan = load_gso_object(obj_dir)  # the ground truth: only on_stage below reads it
     registry = build_registry()
     protocol = protocol or validate(cfg.get("eval"), EvalConfig, "eval")
     seed = int(cfg.get("seed", 0))
@@ -102,24 +153,34 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
     holder: dict = {}
 
     def on_stage(record, state, result):
-        if result.ground_truth is None:
-            raise InputError(f"backbone {cfg.backbone.name!r} keeps no ground truth; evaluate with backbone=simulated")
         if "ev" not in holder:
+            input_image = state.input_image
+            if scan is not None:  # the scan moved into the backbone's frame from the backbone stage's state
+                input_image = read_picture(inputs.picture(name), state.input_image.shape[0]).to(state.device)
+                gt, cam, aligned = align_ground_truth(scan.to(state.device), state, inputs, protocol.align,
+                                                      res=tuple(input_image.shape[:2]))
+                eval_info = {"input_camera": cam, "input_background": None}  # the picture is straight alpha
+            elif result.ground_truth is None:
+                raise InputError(f"backbone {cfg.backbone.name!r} keeps no ground truth; evaluate with "
+                                 f"backbone=simulated or a backbone's import mode (backbone.outputs=DIR)")
+            else:
+                gt, eval_info, aligned = result.ground_truth, result.eval_info, {}
             cams = protocol_cameras(state.convention, protocol.res, tuple(protocol.elevations),
                                     protocol.num_azimuths, device=state.device)
             # a ground-truth backbone renders its input picture on the convention's background
             # (render_rgba); eval_info["input_background"] may say otherwise (None: straight alpha)
-            background = result.eval_info.get("input_background", get_convention(state.convention).background)
-            holder["ev"] = ev = Evaluator(result.ground_truth, cams, state.input_image,
-                                          result.eval_info.get("input_camera"), kinds["image"],
+            background = eval_info.get("input_background", get_convention(state.convention).background)
+            holder["ev"] = ev = Evaluator(gt, cams, input_image,
+                                          eval_info.get("input_camera"), kinds["image"],
                                           geometry_metrics=kinds["geometry"], normal_metrics=kinds["normal"],
                                           dataset_metrics=kinds["dataset"], samples=protocol.samples, seed=seed,
                                           input_background=background)
             features.update({f"{m}/gt": f for m, f in ev.dataset_features(None).items()})
-            tiles.append(_tile(on_white(state.input_image, background)))
-            eye = result.eval_info["input_camera"].centers[0] if "input_camera" in result.eval_info else None
+            tiles.append(_tile(on_white(input_image, background)))
+            eye = eval_info["input_camera"].centers[0] if "input_camera" in eval_info else None
             holder["truth"] = {} if eye is None else {  # the true input camera, for camera_search's columns
                 "input_elevation_true": float(torch.rad2deg(torch.asin(eye[1] / eye.norm())))}
+            holder["truth"].update(aligned)
             tiles.extend(_tile(ev.gt_images[v]) for v in GRID_VIEWS)
         t0 = time.perf_counter()
         scores, renders = holder["ev"].score(record.mesh)
@@ -129,8 +190,13 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
                "seconds": record.seconds, "faces": record.mesh.num_faces, "eval_seconds": time.perf_counter() - t0}
         rows.append(row)
 
-    run_pipeline(cfg, out_dir if cfg.output.stages else None, registry=registry, on_stage=on_stage,
-                 extra_sections=EVAL_SECTIONS)
+    try:
+        run_pipeline(cfg, out_dir if cfg.output.stages else None, registry=registry, on_stage=on_stage,
+                     extra_sections=EVAL_SECTIONS)
+    except InputError as exc:
+        if inputs is not None and not rows:  # the sample (or its picture) is missing or cannot be imported
+            raise MissingOutputs(str(exc)) from exc
+        raise
     if features:
         with atomic_write(out_dir / FEATURES) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, **features)
@@ -160,28 +226,46 @@ def evaluate(cfg: DictConfig, run_dir: Path | str) -> dict:
     ``summary.md`` and ``grid.png``."""
     run_dir = Path(run_dir)
     registry = build_registry()
-    protocol, data = check_settings(cfg, registry)
+    protocol, data = check_settings(_with_first_sample(cfg, registry), registry)
     if not data.root:
         raise InputError("set data.root=DIR (a folder of GSO-layout objects, e.g. shared/gso)")
     root = Path(data.root)
     names = object_names(root, data.names)[data.shard::data.num_shards]
     metrics = {m: registry.get("metric", m).obj for m in protocol.metrics}
     dataset = metrics_by_kind(protocol.metrics, registry)["dataset"]
+    inputs = import_inputs(cfg, registry, data)  # a backbone's real outputs: the pictures they came from
     shared = cache.run_parts(cfg, registry, metrics)  # missing weight files stop here, before any object
     all_rows: list[dict] = []
+    skipped: dict[str, str] = {}
     for name in tqdm(names, desc="objects", unit="obj", disable=not cfg.progress):
         obj_out = run_dir / "objects" / name
         parts = cache.key_parts(shared, name, root / name)
+        if inputs is not None:  # the sample's files (none yet in run mode) and its input picture
+            outputs = Path(cfg.backbone.get("outputs") or ".")
+            files = sample_files(outputs, name) if cfg.backbone.get("outputs") else []
+            parts["outputs"] = cache.outputs_digest(name, outputs, files, inputs.picture(name))
         key = cache.cache_key(parts)
         rows = _cached_rows(obj_out, key, parts, bool(dataset))
         if rows is None:
-            rows = evaluate_object(cfg, name, root / name, obj_out, protocol)
+            try:
+                rows = evaluate_object(cfg, name, root / name, obj_out, protocol, inputs)
+            except MissingOutputs as exc:
+                skipped[name] = str(exc)
+                log.warning("%s: skipped (%s)", name, exc)
+                continue
             with atomic_write(obj_out / "result.json") as tmp:
                 tmp.write_text(json.dumps({"key": key, "key_parts": parts, "rows": rows}, indent=1))
             log.info("%s: %s", name, ", ".join(f"{r['stage']} psnr {r.get('psnr', float('nan')):.2f}" for r in rows))
         all_rows.extend(rows)
+    names = [n for n in names if n not in skipped]
+    if not names and skipped:
+        first = next(iter(skipped.items()))
+        raise InputError(f"backbone.outputs has no usable sample for any of the {len(skipped)} objects "
+                         f"(first: {first[0]}: {first[1]})")
     set_scores = dataset_scores(dataset, [run_dir / "objects" / n / FEATURES for n in names])
     summary = summarise(all_rows, len(names), set_scores, metrics=protocol.metrics)
+    if skipped:
+        summary["skipped"] = skipped
     write_outputs(run_dir, all_rows, summary, [run_dir / "objects" / n / "row.png" for n in names])
     return summary
 
@@ -284,6 +368,8 @@ def summary_markdown(summary: dict) -> str:
     shown = list(SUMMARY_KEYS) + [m for m in summary.get("metrics", []) if m not in SUMMARY_KEYS]
     cols = [k for k in shown if any(k in s for s in summary["stages"].values())] + ["seconds", "faces"]
     lines = [f"Objects: {summary['objects']}. Means over objects; seconds = median stage time.", "",
+             *([f"Skipped (no usable backbone outputs): {', '.join(summary['skipped'])}.", ""]
+               if summary.get("skipped") else []),
              "| stage | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for stage, s in summary["stages"].items():
         cells = []
