@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fancy123.backbones.mesh import to_project_frame
+from fancy123.backbones.mesh import to_project_frame, world_normals
 from fancy123.components import RunResult, StageContext
 from fancy123.config import validate
-from fancy123.conventions import INSTANTMESH, Convention
-from fancy123.io.images import load_input_image, load_mv_views, read_image, split_grid
+from fancy123.conventions import INSTANTMESH
+from fancy123.io.images import load_input_image, load_mv_views, load_normal_maps
 from fancy123.io.mesh import load_mesh
 from fancy123.state import InputError, State, Views
 
@@ -66,29 +66,6 @@ def _check_folder(cfg) -> dict[str, Path]:
     return files
 
 
-def load_normal_grid(path: Path, conv: Convention, cameras) -> torch.Tensor:
-    """The paper pipeline's MV normal grid as world-space unit normals (N, h, w, 3), zeros on
-    the background. RGB encodes n / 2 + 1/2 (normal_utils.py ``postprocess_normal_zero123pp``);
-    the vectors are taken in each view's OpenGL camera axes (x right, y up, +z toward the camera)
-    and rotated to the world with the MV cameras. Background: alpha < 0.5 where the file has
-    alpha, else where the decoded vector is shorter than 0.5 (the ControlNet paints it grey)."""
-    img = read_image(path)
-    rows, cols = conv.grid
-    if img.shape[0] % rows or img.shape[1] % cols or img.shape[0] // rows != img.shape[1] // cols:
-        raise InputError(f"{path}: normal grid is {img.shape[1]} x {img.shape[0]}; expected {rows} rows x {cols} "
-                         f"columns of square tiles like the MV grid")
-    tiles = split_grid(img, rows, cols)
-    vec = tiles[..., :3] * 2 - 1
-    length = vec.norm(dim=-1, keepdim=True)
-    fg = (tiles[..., 3:] > 0.5) if tiles.shape[-1] == 4 else (length > 0.5)
-    cam_n = torch.where(fg, vec / length.clamp_min(1e-6), torch.zeros_like(vec))
-    if tuple(cam_n.shape[1:3]) != tuple(cameras.resolution):
-        raise InputError(f"{path}: normal tiles are {cam_n.shape[2]} x {cam_n.shape[1]} but the MV tiles are "
-                         f"{cameras.resolution[1]} x {cameras.resolution[0]}")
-    rot = cameras.world_to_cam[:, :3, :3].to(cam_n.dtype)  # rows: camera axes in world coordinates
-    return torch.einsum("nhwc,ncd->nhwd", cam_n, rot)  # n_world = R^T n_cam
-
-
 def _input_image(cfg, files: dict[str, Path], layout: str) -> torch.Tensor:
     if cfg.input:
         path = cfg.input
@@ -127,7 +104,9 @@ def import_sample(cfg, device=None) -> State:
     if layout == "fancy123":
         npath = files["normal_rgba"] if files["normal_rgba"].is_file() else files["normal"]
         if npath.is_file():
-            normals = load_normal_grid(npath, conv, cams)
+            # rgb = (n + 1) / 2 in each view's OpenGL camera axes (normal_utils.py
+            # postprocess_normal_zero123pp): the core's normal-grid reader, then to the world
+            normals = world_normals(load_normal_maps(npath, conv), cams, npath)
         else:
             log.warning("%s: not found; importing without MV normal maps", files["normal"])
     log.info("instantmesh: %s layout, %s", layout, "texture" if mesh.texture is not None else "vertex colours")
