@@ -4,7 +4,8 @@ Import mode reads a sample folder as Hunyuan3D-2's minimal_demo.py (``mesh.glb``
 ``texture.glb``) or its Gradio app (``white_mesh.glb``, ``textured_mesh.glb``) leaves it::
 
     fancy123 backbone=hunyuan3d backbone.outputs=hy_out backbone.sample=lion input=lion.png
-    fancy123 backbone=hunyuan3d backbone.run=true backbone.outputs=out backbone.package_path=~/Hunyuan3D-2 input=photo.png
+    fancy123 backbone=hunyuan3d backbone.run=true backbone.outputs=out \\
+        backbone.package_path=~/Hunyuan3D-2 input=photo.png
 
 Settings: :class:`Hunyuan3DConfig`; the convention: :mod:`fancy123_hunyuan3d.convention`.
 """
@@ -57,7 +58,7 @@ class Hunyuan3DConfig:
 
 
 def provides(cfg) -> set[str]:
-    """MV images when <outputs>/<sample>/fancy123_views.png + .json is there (run=true with texture writes it) or views=true."""
+    """MV images when <outputs>/<sample>/fancy123_views.png + .json is there (painting run writes it) or views=true."""
     if cfg.views is False:
         return set()
     if cfg.views or (cfg.run and cfg.texture):

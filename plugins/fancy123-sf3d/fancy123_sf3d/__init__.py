@@ -4,7 +4,8 @@ Import mode reads what SF3D's ``run.py`` writes (``<outputs>/<sample>/mesh.glb``
 and ``input.png``)::
 
     fancy123 backbone=sf3d backbone.outputs=output/ backbone.sample=0 enhancers=[fidelity]
-    fancy123 backbone=sf3d backbone.run=true backbone.outputs=out/ backbone.package_path=~/stable-fast-3d input=photo.png
+    fancy123 backbone=sf3d backbone.run=true backbone.outputs=out/ \\
+        backbone.package_path=~/stable-fast-3d input=photo.png
 
 Settings: :class:`SF3DConfig`; the convention: :mod:`fancy123_sf3d.convention`.
 """
@@ -47,7 +48,7 @@ class SF3DConfig:
 
 
 def provides(cfg) -> set[str]:
-    """MV images only from a supplied <outputs>/<sample>/fancy123_views.png + .json (SF3D renders none) or views=true."""
+    """MV images only from a supplied <outputs>/<sample>/fancy123_views.png + .json or views=true."""
     if cfg.views is False:
         return set()
     if cfg.views:
