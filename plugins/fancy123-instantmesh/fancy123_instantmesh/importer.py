@@ -48,7 +48,7 @@ def resolve_layout(cfg) -> str:
 
 
 def _check_folder(cfg) -> dict[str, Path]:
-    if not cfg.outputs:
+    if not cfg.outputs or not cfg.sample:
         raise InputError("backbone=instantmesh needs backbone.outputs=DIR (the folder holding images/ and meshes/, "
                          "i.e. run.py's <output_path>/<config name>) and backbone.sample=NAME, or backbone.run=true")
     folder = Path(cfg.outputs)

@@ -182,6 +182,8 @@ def test_missing_files_are_clear_errors(tmp_path):
         import_sample(InstantMeshConfig(outputs=str(tmp_path), sample="x", input="in.png"))
     with pytest.raises(InputError, match="needs backbone.outputs"):
         import_sample(InstantMeshConfig(sample="x"))
+    with pytest.raises(InputError, match="and backbone.sample=NAME"):
+        import_sample(InstantMeshConfig(outputs=str(tmp_path)))
 
 
 def test_run_mode_error_paths(tmp_path, monkeypatch):
