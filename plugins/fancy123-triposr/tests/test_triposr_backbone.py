@@ -50,12 +50,13 @@ def lion():
     return m.with_(vertex_colors=sample_texture(m.texture, m.uv), uv=None, texture=None)
 
 
-def write_sample(folder, mesh, views=True):
-    """<folder>/mesh.obj, input.png (and the views file) as TripoSR's run.py + our run mode write them."""
+def write_sample(folder, mesh, views=True, fmt="obj"):
+    """<folder>/mesh.<fmt>, input.png (and the views file) as TripoSR's run.py (trimesh's export of
+    the extracted mesh) and our run mode write them."""
     folder.mkdir(parents=True)
     rgb8 = (mesh.vertex_colors.numpy() * 255 + 0.5).astype(np.uint8)
     trimesh.Trimesh(to_triposr(mesh.vertices.numpy()), mesh.faces.numpy(), vertex_colors=rgb8,
-                    process=False).export(folder / "mesh.obj")
+                    process=False).export(folder / f"mesh.{fmt}")
     with torch.no_grad():
         front = render_rgba(mesh, Cameras.from_orbit([0], [0], DIST, 256, fov_y_deg=FOV), background=(0.5,) * 3)[0]
         Image.fromarray((front[..., :3].numpy() * 255 + 0.5).astype(np.uint8)).save(folder / "input.png")  # RGB
@@ -115,7 +116,7 @@ def test_triposr_baked_texture_obj(tmp_path):
 
 def test_triposr_frame_marker_lands_front_top_right(tmp_path):
     marker = marker_mesh(subdivisions=3)
-    write_sample(tmp_path / "0", marker, views=False)
+    write_sample(tmp_path / "0", marker, views=False, fmt="glb")  # --model-save-format glb
     mesh = triposr_backbone(TripoSRConfig(outputs=str(tmp_path), input_res=32), StageContext()).state.mesh
     for name, axis in (("front", [0, 0, 1]), ("top", [0, 1, 0]), ("plus_x", [1, 0, 0])):
         c = marker_centroid(mesh.vertices, mesh.vertex_colors, name)
