@@ -147,9 +147,12 @@ def check_applicable(backbone: Component, backbone_cfg: Any, enhancers: list[tup
         missing = sorted(comp.needs - provided) if provided is not None else []
         if missing:
             what = " and ".join(STATE_PARTS[m] for m in missing)
+            # a backbone whose parts depend on its settings says when in its provides docstring
+            doc = (getattr(backbone.provides, "__doc__", None) or "").strip() if callable(backbone.provides) else ""
+            hint = (f"it provides {doc.splitlines()[0].rstrip('.')}" if doc
+                    else "`fancy123 plugins` says what each backbone provides")
             raise InputError(f"enhancer {name!r} needs {what}, which backbone {backbone.name!r} does not provide "
-                             f"with these settings (`fancy123 plugins` says what each backbone provides; "
-                             f"drop {name!r} from enhancers=[...])")
+                             f"with these settings ({hint}; drop {name!r} from enhancers=[...])")
 
 
 # Settings that name files or folders the run reads, and what each must be.

@@ -135,7 +135,8 @@ def test_hunyuan3d_without_views_file(tmp_path, lion):
     assert state.views is None and state.mesh.texture is None  # the bare shape, grey
     assert provides(Hunyuan3DConfig(outputs=str(tmp_path))) == set()
     assert provides(Hunyuan3DConfig(run=True, texture=False)) == set() and provides(Hunyuan3DConfig(run=True)) == {"views"}
-    with pytest.raises(InputError, match="enhancer 'appearance' needs multiview"):
+    with pytest.raises(InputError, match=r"enhancer 'appearance' needs multiview "
+                                         r".*it provides MV images when .*fancy123_views\.png"):
         run_pipeline(compose_run(f"backbone.outputs={tmp_path}", "enhancers=[appearance]"))
 
 

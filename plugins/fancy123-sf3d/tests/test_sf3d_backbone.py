@@ -138,7 +138,8 @@ def test_sf3d_without_views_file(tmp_path, lion):
     assert "\n" not in str(err.value)
     assert sf3d_backbone(SF3DConfig(outputs=str(tmp_path), input_res=32), StageContext()).state.views is None
     assert provides(SF3DConfig(outputs=str(tmp_path))) == set() and provides(SF3DConfig(run=True)) == set()
-    with pytest.raises(InputError, match="enhancer 'unproject' needs multiview"):
+    with pytest.raises(InputError, match=r"enhancer 'unproject' needs multiview "
+                                         r".*it provides MV images only from a supplied .*fancy123_views\.png"):
         run_pipeline(compose_run(f"backbone.outputs={tmp_path}", "enhancers=[unproject]"))
     run_pipeline(compose_run(f"backbone.outputs={tmp_path}", "enhancers=[input_mse]", "enhancers.input_mse.iterations=1"))
 

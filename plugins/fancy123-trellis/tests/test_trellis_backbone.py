@@ -137,7 +137,8 @@ def test_trellis_without_views_file(tmp_path, lion):
     assert "\n" not in str(err.value)
     assert trellis_backbone(TrellisConfig(outputs=str(tmp_path), input_res=32), StageContext()).state.views is None
     assert provides(TrellisConfig(outputs=str(tmp_path))) == set()
-    with pytest.raises(InputError, match="enhancer 'appearance' needs multiview"):
+    with pytest.raises(InputError, match=r"enhancer 'appearance' needs multiview "
+                                         r".*it provides MV images when .*fancy123_views\.png"):
         run_pipeline(compose_run(f"backbone.outputs={tmp_path}", "enhancers=[appearance]"))
 
 

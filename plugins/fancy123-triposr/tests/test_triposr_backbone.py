@@ -144,7 +144,8 @@ def test_triposr_without_views_file(tmp_path, lion):
     state = triposr_backbone(TripoSRConfig(outputs=str(tmp_path), input_res=32), StageContext()).state
     assert state.views is None
     assert provides(TripoSRConfig(outputs=str(tmp_path))) == set()
-    with pytest.raises(InputError, match="enhancer 'appearance' needs multiview"):
+    with pytest.raises(InputError, match=r"enhancer 'appearance' needs multiview "
+                                         r".*it provides MV images when .*fancy123_views\.png"):
         run_pipeline(compose_run(f"backbone.outputs={tmp_path}", "enhancers=[appearance]"))
     run_pipeline(compose_run(f"backbone.outputs={tmp_path}", "enhancers=[input_mse]", "enhancers.input_mse.iterations=1"))
 
