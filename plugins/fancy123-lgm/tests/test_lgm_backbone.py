@@ -37,7 +37,9 @@ def project_to_lgm(v: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def lion():
-    return load_gso_object(EXAMPLE_OBJECT)
+    # radius 0.6: inside the views (half-height 1.5 tan(24.55 deg) = 0.69 at the centre), as LGM's
+    # objects are (its [-1, 1] box is the Gaussians' range, not the object's size)
+    return load_gso_object(EXAMPLE_OBJECT, radius=0.6)
 
 
 def _workspace(tmp_path, lion, views=True):
