@@ -2,24 +2,27 @@
 
 Read from Stability-AI/stable-fast-3d (commits as read_file gave them; paths in that repository):
 
-- Files (run.py @070ece1): ``<output-dir>/<idx>/input.png`` (the RGBA picture after rembg and
-  ``resize_foreground(image, --foreground-ratio 0.85)``) and ``<output-dir>/<idx>/mesh.glb``
-  (``mesh.export(path, include_normals=True)``). No MV images, no renders.
-- mesh.glb (sf3d/system.py @00c3dab, end of ``generate_mesh``): UV-unwrapped mesh with a
-  ``PBRMaterial``: ``baseColorTexture`` (albedo, saved as JPEG, ``--texture-resolution``
-  default 1024), ``normalTexture`` (tangent-space bump map, JPEG), scalar roughness and
-  metallic factors. The albedo is the colour Fancy123 reads; the normal map is ignored.
-- Frame: the model works Z up with the input camera on +X (sf3d/utils.py ``default_cond_c2w``:
-  camera axes right = +y, up = +z, backward = +x, at (distance, 0, 0)); the export rotates by
-  -90 deg about x, then +90 deg about y, i.e. v -> (-y, z, -x), and calls ``tmesh.invert()``
-  (reverses every face). In the file Y is up and the input camera sits on -Z, looking +Z with
-  the image right along -X. Project frame (Y up, input view from +Z, right +X) =
-  (-x, y, -z) of the file's: a half turn about Y (det +1), no winding change on import.
-- Winding: the file's faces are taken as written (``invert`` turns the isosurface's inward
-  faces outward; glTF viewers cull back faces and show SF3D's files the right way out).
-- Input camera (sf3d/system.py @00c3dab ``Config``): ``default_distance`` 1.6, ``default_fovy_deg``
-  40 (code defaults; the hub config may override), grey 0.5 background behind the mask
-  (``background_color``), the image resized to ``cond_image_size``.
+- Files (Stability-AI/stable-fast-3d@070ece1:run.py): ``<output-dir>/<idx>/input.png`` (the RGBA
+  picture after rembg and ``resize_foreground(image, --foreground-ratio 0.85)``) and
+  ``<output-dir>/<idx>/mesh.glb`` (``mesh.export(path, include_normals=True)``). No MV images, no
+  renders.
+- mesh.glb (Stability-AI/stable-fast-3d@00c3dab:sf3d/system.py, end of ``generate_mesh``):
+  UV-unwrapped mesh with a ``PBRMaterial``: ``baseColorTexture`` (albedo, saved as JPEG,
+  ``--texture-resolution`` default 1024), ``normalTexture`` (tangent-space bump map, JPEG), scalar
+  roughness and metallic factors. The albedo is the colour Fancy123 reads; the normal map is
+  ignored.
+- Frame: the model works Z up with the input camera on +X
+  (Stability-AI/stable-fast-3d@3b0990c:sf3d/utils.py ``default_cond_c2w``: camera axes right = +y,
+  up = +z, backward = +x, at (distance, 0, 0)); the export rotates by -90 deg about x, then +90 deg
+  about y, i.e. v -> (-y, z, -x), and calls ``tmesh.invert()`` (reverses every face). In the file Y
+  is up and the input camera sits on -Z, looking +Z with the image right along -X. Project frame (Y
+  up, input view from +Z, right +X) = (-x, y, -z) of the file's: a half turn about Y (det +1), no
+  winding change on import.
+- Winding: the file's faces are taken as written (``invert`` turns the isosurface's inward faces
+  outward; glTF viewers cull back faces and show SF3D's files the right way out).
+- Input camera (Stability-AI/stable-fast-3d@00c3dab:sf3d/system.py ``Config``): ``default_distance``
+  1.6, ``default_fovy_deg`` 40 (code defaults; the hub config may override), grey 0.5 background
+  behind the mask (``background_color``), the image resized to ``cond_image_size``.
 
 SF3D renders nothing of its own (its only output is the textured mesh), so its run mode saves
 no views file; a views file in the documented layout (:mod:`fancy123.backbones.views_file`)

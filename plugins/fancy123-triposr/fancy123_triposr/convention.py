@@ -2,28 +2,32 @@
 
 Read from VAST-AI-Research/TripoSR (commits as read_file gave them; paths in that repository):
 
-- Files (run.py @89067b1, the save calls near its end): ``<output-dir>/<i>/input.png`` and
-  ``<output-dir>/<i>/mesh.obj`` (``--model-save-format glb``: ``mesh.glb``), vertex colours from
-  the triplane colour field; ``--bake-texture``: ``xatlas.export`` writes the OBJ with UVs and
-  no material, and ``texture.png`` (``--texture-resolution``, default 2048) is saved flipped
-  top-to-bottom, i.e. in the usual image orientation for OBJ UVs; ``--render``: 30 NeRF views
-  ``render_NNN.png`` (256^2) at elevation 0 and ``render.mp4``. No MV images otherwise.
-- input.png (run.py @89067b1): rembg, then ``resize_foreground(image, 0.85)`` (square pad so the
-  object spans 0.85 of the side; tsr/utils.py @68ce8c2), composited on 50% grey and saved as
-  RGB (no alpha).
-- Frame (tsr/utils.py @68ce8c2 ``get_spherical_cameras``): "right hand coordinate system, x
-  back, y right, z up"; camera azimuth from +x toward +y, up +z. The azimuth-0 camera sits on
-  +x: that is the input view (the scene is reconstructed in the input camera's frame). The
-  camera basis there is right = lookat x up, so seen from +x the image right is +y and the
-  top +z. Project frame (Y up, input view from +Z, image right +X) = (y, z, x) of TripoSR's:
-  a rotation (det +1), no winding change.
-- Winding (tsr/models/isosurface.py @0120085): skimage marching cubes on the negated density
-  with the triangle corners reordered [1, 0, 2]: faces point outwards as written.
-- Extent: marching cubes over [-radius, radius]^3 (tsr/system.py @3f54efe ``extract_mesh``);
-  radius 0.87 in the hub config (not read here: the hub file is not in the code index).
-- Cameras (tsr/system.py @3f54efe ``render``): defaults elevation 0, distance 1.9, FOV-y 40,
-  256 x 256; the NeRF renderer composites on white (tsr/models/nerf_renderer.py @249e1b0:
-  ``comp_rgb += 1 - opacity``) and returns RGB only.
+- Files (VAST-AI-Research/TripoSR@89067b1:run.py, the save calls near its end):
+  ``<output-dir>/<i>/input.png`` and ``<output-dir>/<i>/mesh.obj`` (``--model-save-format glb``:
+  ``mesh.glb``), vertex colours from the triplane colour field; ``--bake-texture``:
+  ``xatlas.export`` writes the OBJ with UVs and no material, and ``texture.png``
+  (``--texture-resolution``, default 2048) is saved flipped top-to-bottom, i.e. in the usual image
+  orientation for OBJ UVs; ``--render``: 30 NeRF views ``render_NNN.png`` (256^2) at elevation 0 and
+  ``render.mp4``. No MV images otherwise.
+- input.png (VAST-AI-Research/TripoSR@89067b1:run.py): rembg, then ``resize_foreground(image,
+  0.85)`` (square pad so the object spans 0.85 of the side;
+  VAST-AI-Research/TripoSR@68ce8c2:tsr/utils.py), composited on 50% grey and saved as RGB (no
+  alpha).
+- Frame (VAST-AI-Research/TripoSR@68ce8c2:tsr/utils.py ``get_spherical_cameras``): "right hand
+  coordinate system, x back, y right, z up"; camera azimuth from +x toward +y, up +z. The azimuth-0
+  camera sits on +x: that is the input view (the scene is reconstructed in the input camera's
+  frame). The camera basis there is right = lookat x up, so seen from +x the image right is +y and
+  the top +z. Project frame (Y up, input view from +Z, image right +X) = (y, z, x) of TripoSR's: a
+  rotation (det +1), no winding change.
+- Winding (VAST-AI-Research/TripoSR@0120085:tsr/models/isosurface.py): skimage marching cubes on the
+  negated density with the triangle corners reordered [1, 0, 2]: faces point outwards as written.
+- Extent: marching cubes over [-radius, radius]^3 (VAST-AI-Research/TripoSR@3f54efe:tsr/system.py
+  ``extract_mesh``); radius 0.87 in the hub config (not read here: the hub file is not in the code
+  index).
+- Cameras (VAST-AI-Research/TripoSR@3f54efe:tsr/system.py ``render``): defaults elevation 0,
+  distance 1.9, FOV-y 40, 256 x 256; the NeRF renderer composites on white
+  (VAST-AI-Research/TripoSR@249e1b0:tsr/models/nerf_renderer.py: ``comp_rgb += 1 - opacity``) and
+  returns RGB only.
 
 The views file (``fancy123_views.png`` + ``.json``, :mod:`fancy123.backbones.views_file`) that
 this plugin's run mode writes holds ``TSR.render`` views at the cameras below (azimuths
@@ -38,11 +42,11 @@ from fancy123.conventions import Convention
 
 # TripoSR frame -> project frame: project = (y, z, x) of TripoSR's (see above).
 TRIPOSR_TO_PROJECT = ((0, 1, 0), (0, 0, 1), (1, 0, 0))
-# tsr/system.py @3f54efe render() defaults.
+# VAST-AI-Research/TripoSR@3f54efe:tsr/system.py render() defaults.
 RENDER_DISTANCE = 1.9
 RENDER_FOV_Y = 40.0
 RENDER_RES = 256
-# run.py @89067b1: --foreground-ratio default; input.png background.
+# VAST-AI-Research/TripoSR@89067b1:run.py: --foreground-ratio default; input.png background.
 FOREGROUND_RATIO = 0.85
 INPUT_BACKGROUND = (0.5, 0.5, 0.5)
 
