@@ -43,7 +43,7 @@ def fancy123_register_enhancers(register):
     register("unproject", unproject, "direct unprojection of the MV images (ghosting baseline)", config=UnprojectConfig,
              needs={"views"})
     register("geometry", geometry, "vertex positions fitted to the MV normal maps, with remeshing (SPEC sec. 4)",
-             config=GeometryConfig)
+             config=GeometryConfig, needs={"views", "normals"})
     register("appearance", appearance, "2D deformation of MV images, then unprojection (paper sec. 3.3)",
              config=AppearanceConfig, needs={"views"})
     register("camera_search", camera_search, "the input image's camera in the backbone's frame, with a confidence",
