@@ -1,45 +1,182 @@
 """Camera-search accuracy and speed on GSO objects (docs/fidelity.md, "Accuracy on 35 GSO objects").
 
 Runs the simulated backbone at its defaults once per (object, input elevation), then the camera
-search with each metric, and prints one JSON line per search (found elevation, confidence, IoU,
-seconds, faces). The evaluation gives the same columns per object with
+search with each metric on the backbone's mesh and MV views (what the enhancer sees), and prints
+one JSON line per search: true and found angles, confidence, IoU, seconds, faces. The evaluation
+gives the same columns per object with
 ``fancy123-eval enhancers=[camera_search] backbone.input_elevation=E`` (slower: it scores every stage).
 
-    python docs/scripts/camera_search_accuracy.py OBJ1,OBJ2,... -10,0,20,40 lpips_alex,mse ['{"res": 256}']
+    python docs/scripts/camera_search_accuracy.py OBJ1,OBJ2,... -10,0,20,40 lpips_alex,mse \\
+        ['{"res": 256}'] [--convention lgm] [--azimuth -30]
+
+``--convention``: the simulated backbone's convention (``instantmesh``: relative azimuth, the
+input rotated to azimuth 0; ``lgm``: absolute azimuth, the input kept at ``--azimuth``, default
+the backbone's). For conventions that search the azimuth, each line also says whether the found
+camera is *equivalent* to the true one: the ground-truth object rendered at the found camera
+matches the input (LPIPS-Alex at the search resolution) at least as well as the ground truth
+rendered at the best of the four cameras 3 degrees off the truth (elevation or azimuth +-3).
+This credits an object that is symmetric about its axis (any azimuth shows the same picture)
+and nothing else: the ground truth at the true camera is the input itself, so that reference
+would be 0.
 """
+import argparse
+import contextlib
+import dataclasses
+import functools
+import hashlib
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
+from fancy123.backbones import defects, simulated
 from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
-from fancy123.conventions import get_convention
+from fancy123.conventions import Convention, convention_names, get_convention
 from fancy123.enhancers.camera_search.config import CameraSearchConfig
-from fancy123.enhancers.camera_search.search import search_camera
-from fancy123.render import default_renderer
+from fancy123.enhancers.camera_search.mv_fit import fit_to_views
+from fancy123.enhancers.camera_search.search import WHITE, make_cameras, search_camera, target_images
+from fancy123.eval.protocol import camera_azimuth, camera_elevation
+from fancy123.render import default_renderer, render_rgba
+from fancy123.testing import registered_conventions
 
-torch.set_num_threads(1)
-objs = sys.argv[1].split(",")
-elevations = [float(e) for e in sys.argv[2].split(",")]
-metrics = sys.argv[3].split(",")
-extra = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
-root = Path(os.environ.get("FANCY123_GSO_ROOT", "shared/gso"))
-ctx = StageContext(renderer=default_renderer())
-conv = get_convention("instantmesh")
-for name in objs:
-    for el in elevations:
-        res = simulated_backbone({"input_elevation": el, "object": str(root / name)}, ctx)
-        eye = res.eval_info["input_camera"].centers[0]
-        true = float(torch.rad2deg(torch.asin(eye[1] / eye.norm())))
-        for m in metrics:
-            t = time.time()
-            est = search_camera(res.state.mesh, res.state.input_image, conv, CameraSearchConfig(metric=m, **extra),
-                                ctx.renderer)
-            print(json.dumps({"object": name, "true": round(true, 2), "metric": m, "found": round(est.elevation, 2),
-                              "az": round(est.azimuth, 2), "conf": round(est.confidence, 3), "iou": round(est.iou, 3),
-                              "s": round(time.time() - t, 2), "faces": res.state.mesh.num_faces, "notes": est.notes}),
-                  flush=True)
+# LGM's camera layout (3DTopia/LGM core/options.py: 4 views at elevation 0, azimuths 0/90/180/270,
+# radius 1.5, FOV-y 49.1, white), used when no installed backbone plugin registers "lgm"
+LGM = Convention(name="lgm", elevations=(0, 0, 0, 0), azimuths=(0, 90, 180, 270), distance=1.5, fov_y_deg=49.1,
+                 ortho_extent=None, view_res=256, background=(1.0, 1.0, 1.0), grid=(1, 4), input_distance=1.5,
+                 input_fov_y_deg=49.1, elevation_absolute=True, azimuth_absolute=True)
+TOLERANCE = 3.0  # degrees: the azimuth target's tolerance, also the reference of the equivalence check
+
+
+def equivalence(gt, input_image, conv, found: tuple[float, float], true: tuple[float, float], res: int,
+                renderer) -> dict:
+    """LPIPS-Alex of the ground truth at the found camera and at the best camera TOLERANCE off the
+    truth, each against the input (composited on white, at ``res``); ``equivalent``: found <= off."""
+    from fancy123.metrics.lpips import get_lpips
+
+    lp = get_lpips("alex", device=gt.vertices.device)
+    target, _ = target_images(input_image, res)
+    el, az = true
+    cands = [found, (el + TOLERANCE, az), (el - TOLERANCE, az), (el, az + TOLERANCE), (el, az - TOLERANCE)]
+    cams = make_cameras(conv, [c[0] for c in cands], [c[1] for c in cands], 1.0, None, res, gt.vertices.device)
+    with torch.no_grad():
+        rgb = render_rgba(gt, cams, background=WHITE, renderer=renderer)[..., :3]
+        d = lp(rgb.permute(0, 3, 1, 2) * 2 - 1, (target.permute(2, 0, 1)[None] * 2 - 1).expand(len(cands), -1, -1, -1))
+    d = d.cpu().numpy().astype(np.float64)
+    return {"lpips_gt_found": round(float(d[0]), 4), "lpips_gt_off": round(float(d[1:].min()), 4),
+            "equivalent": bool(d[0] <= d[1:].min())}
+
+
+@contextlib.contextmanager
+def shared_across_elevations():
+    """Compute the parts of the simulated backbone that do not depend on the input elevation
+    (re-meshing, colour transfer and blur, geometry smoothing, the MV views) once per object:
+    the same numbers, several times faster over four elevations. Keys hash the arguments' bytes."""
+    def key(args):
+        h = hashlib.sha1()
+        for a in args:
+            if isinstance(a, torch.Tensor):
+                a = a.detach().cpu().numpy()
+            if isinstance(a, np.ndarray):
+                h.update(np.ascontiguousarray(a).tobytes())
+            elif hasattr(a, "vertices") and hasattr(a, "faces"):  # a Mesh: its arrays
+                for t in (a.vertices, a.faces, a.vertex_colors, a.uv, a.texture):
+                    if t is not None:
+                        h.update(t.detach().cpu().numpy().tobytes())
+            elif dataclasses.is_dataclass(a) and hasattr(a, "input_elevation"):  # the settings, but for it
+                h.update(repr(dataclasses.replace(a, input_elevation=0.0)).encode())
+            elif not isinstance(a, (dict, np.random.Generator)):
+                h.update(repr(a).encode())
+        return h.hexdigest()
+
+    def memo(fn, skip=()):
+        store = {}
+
+        @functools.wraps(fn)
+        def wrapper(*args):
+            k = key([a for i, a in enumerate(args) if i not in skip])
+            if k not in store:
+                store.clear()  # one object at a time
+                store[k] = fn(*args)
+            return store[k]
+        return wrapper
+
+    patches = [(defects, "winding_number_remesh", memo(defects.winding_number_remesh)),
+               (defects, "transfer_colors", memo(defects.transfer_colors)),
+               (defects, "smooth_geometry", memo(defects.smooth_geometry)),
+               # the views' random streams are their own (defects.defect_rng), so reusing the result
+               # leaves every other stream as it was; key: the GT, the cameras, the convention, the settings
+               (simulated, "_simulated_views", memo(simulated._simulated_views, skip=(4, 5)))]
+    saved = [(mod, name, getattr(mod, name)) for mod, name, _ in patches]
+    for mod, name, fn in patches:
+        setattr(mod, name, fn)
+    try:
+        yield
+    finally:
+        for mod, name, fn in saved:
+            setattr(mod, name, fn)
+
+
+def angle_error(a: float, b: float) -> float:
+    """Absolute azimuth difference in degrees, wrapped to [0, 180]."""
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("objects", help="comma-separated object folder names under $FANCY123_GSO_ROOT (shared/gso)")
+    ap.add_argument("elevations", help="comma-separated backbone.input_elevation values (degrees)")
+    ap.add_argument("metrics", help="comma-separated camera_search metrics")
+    ap.add_argument("extra", nargs="?", default="{}", help="JSON of further CameraSearchConfig settings")
+    ap.add_argument("--convention", default="instantmesh", help="backbone.convention of the simulated backbone")
+    ap.add_argument("--azimuth", type=float, default=None, help="backbone.input_azimuth (default: the backbone's)")
+    # a leading negative elevation ("-10,0,20,40") is a value, not an option
+    args = ap.parse_args([" " + a if re.match(r"-\d", a) else a for a in sys.argv[1:]])
+    torch.set_num_threads(1)
+    root = Path(os.environ.get("FANCY123_GSO_ROOT", "shared/gso"))
+    ctx = StageContext(renderer=default_renderer())
+    extra = json.loads(args.extra)
+    local = [LGM] if args.convention == "lgm" and "lgm" not in convention_names() else []
+    with registered_conventions(*local), shared_across_elevations():
+        run(args, root, ctx, get_convention(args.convention), extra)
+
+
+def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
+    for name in args.objects.split(","):
+        for el in (float(e) for e in args.elevations.split(",")):
+            bcfg = {"input_elevation": el, "object": str(root / name), "convention": conv.name}
+            if args.azimuth is not None:
+                bcfg["input_azimuth"] = args.azimuth
+            res = simulated_backbone(bcfg, ctx)
+            true_cam = res.eval_info["input_camera"]
+            true_el, true_az = camera_elevation(true_cam), camera_azimuth(true_cam)
+            # the MV fit does not depend on the metric: once per backbone run, then each metric's
+            # search on the fitted copy (what search_camera does inside, without repeating the fit)
+            base = CameraSearchConfig(**extra)
+            fit = fit_to_views(res.state.mesh, res.state.views, base.mv_fit_steps, base.mv_fit_lr, base.mv_fit_res,
+                               base.mv_fit_laplacian, ctx.renderer)
+            for m in args.metrics.split(","):
+                cfg = CameraSearchConfig(metric=m, **{**extra, "mv_fit_steps": 0})
+                t = time.time()
+                est = search_camera(fit.mesh, res.state.input_image, conv, cfg, ctx.renderer)
+                row = {"object": name, "convention": conv.name, "true": round(true_el, 2), "metric": m,
+                       "found": round(est.elevation, 2), "true_az": round(true_az, 2), "az": round(est.azimuth, 2),
+                       "conf": round(est.confidence, 3), "iou": round(est.iou, 3),
+                       "s": round(time.time() - t + fit.seconds, 2), "fit_s": round(fit.seconds, 2),
+                       "mv_fit_steps": base.mv_fit_steps,
+                       "faces": res.state.mesh.num_faces, "runner_up": est.runner_up, "notes": est.notes}
+                if conv.azimuth_absolute:
+                    row["az_err"] = round(angle_error(est.azimuth, true_az), 2)
+                    row.update(equivalence(res.ground_truth, res.state.input_image, conv, (est.elevation, est.azimuth),
+                                           (true_el, true_az), min(cfg.res, res.state.input_image.shape[0]),
+                                           ctx.renderer))
+                print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()

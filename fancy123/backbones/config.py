@@ -40,7 +40,9 @@ class SimulatedBackboneConfig:
     object: str | None = param(None, "GSO-layout folder (model.obj + texture); null = the bundled example")
     convention: str = param("instantmesh", "whose MV cameras, background and frame to simulate")
     input_elevation: float = param(0.0, "elevation of the input camera (degrees, GT frame)", ge=-90, le=90)
-    input_azimuth: float = param(-30.0, "azimuth of the input camera (degrees, GT frame)")
+    input_azimuth: float = param(-30.0, "azimuth of the input camera (degrees, GT frame); kept in the "
+                                        "backbone's frame when the convention's azimuth is absolute, else "
+                                        "rotated to 0")
     input_res: int = param(512, "input image size (pixels)", ge=16, follows="${input_res}")
     view_res: int | None = param(None, "MV tile size (pixels); null = the convention's", ge=16)
     # MV images

@@ -21,10 +21,13 @@ seeded, what single-image-to-3D backbones get wrong (SPEC section 5; every defau
 4. Colours: the GT texture at the closest GT surface point of each re-meshed vertex (before
    any shape defect), low-pass filtered over the mesh by ``blur``.
 
-The input image is a clean antialiased GT render. Everything is in the backbone's
-input-relative frame: the GT is rotated about Y so the input camera sits at azimuth 0 (and,
-for conventions with relative elevation, tilted so it sits at elevation 0); the returned
-ground truth is in that frame too. ``state.input_camera`` is None (a real backbone does not
+The input image is a clean antialiased GT render. Everything is in the backbone's frame:
+for conventions with relative azimuth (InstantMesh) the GT is rotated about Y so the input
+camera sits at azimuth 0 (and, for conventions with relative elevation, tilted so it sits at
+elevation 0); with absolute angles (LGM, CRM, Unique3D) the GT frame is kept, so the input
+camera stays at ``input_azimuth`` and there is an azimuth to find. The squeeze of ``distort``
+is always across the input view (applied in the input-relative frame). The returned ground
+truth is in the backbone's frame too. ``state.input_camera`` is None (a real backbone does not
 know the input elevation). The truth behind every defect (the input camera, the warp fields,
 the clean views and normals, the mesh before its shape defects) is in ``eval_info``, which
 only evaluation reads.
@@ -58,15 +61,28 @@ from .config import SimulatedBackboneConfig
 log = logging.getLogger(__name__)
 
 
-def input_frame_rotation(conv: Convention, elevation: float, azimuth: float) -> torch.Tensor:
-    """(3, 3) rotation taking the GT frame to the backbone's input-relative frame.
+def keeps_azimuth(conv: Convention) -> bool:
+    """Whether the backbone's frame keeps the input camera's azimuth (both angles absolute)."""
+    return conv.azimuth_absolute and conv.elevation_absolute
 
-    About Y by ``-azimuth`` (the input camera moves to azimuth 0); when the convention's
-    elevation is relative, the input camera's own rotation (it moves to +Z, elevation 0)."""
+
+def rotation_about_y(degrees: float) -> torch.Tensor:
+    """(3, 3) float32 rotation about +Y by ``degrees`` (camera_position's azimuth grows with it)."""
+    a = torch.deg2rad(torch.tensor(float(degrees), dtype=torch.float64))
+    c, s = torch.cos(a), torch.sin(a)
+    return torch.tensor([[c, 0, s], [0, 1, 0], [-s, 0, c]], dtype=torch.float64).float()
+
+
+def input_frame_rotation(conv: Convention, elevation: float, azimuth: float) -> torch.Tensor:
+    """(3, 3) rotation taking the GT frame to the backbone's frame.
+
+    Both angles absolute: the identity (the input camera stays at ``azimuth``). Relative azimuth:
+    about Y by ``-azimuth`` (the input camera moves to azimuth 0); when the convention's elevation
+    is relative too, the input camera's own rotation (it moves to +Z, elevation 0)."""
+    if keeps_azimuth(conv):
+        return torch.eye(3)
     if conv.elevation_absolute:
-        a = torch.deg2rad(torch.tensor(-float(azimuth), dtype=torch.float64))
-        c, s = torch.cos(a), torch.sin(a)
-        return torch.tensor([[c, 0, s], [0, 1, 0], [-s, 0, c]], dtype=torch.float64).float()
+        return rotation_about_y(-float(azimuth))
     cam = Cameras.from_orbit([elevation], [azimuth], 1.0, 8, fov_y_deg=30.0, dtype=torch.float64)
     return cam.world_to_cam[0, :3, :3].float()
 
@@ -88,7 +104,8 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
     rot = input_frame_rotation(conv, cfg.input_elevation, cfg.input_azimuth)
     gt = gt.with_(vertices=gt.vertices @ rot.T)
     in_elev = cfg.input_elevation if conv.elevation_absolute else 0.0
-    input_camera = conv.input_cameras(elevation=in_elev, azimuth=0.0, res=cfg.input_res)
+    in_azim = float(cfg.input_azimuth) if keeps_azimuth(conv) else 0.0
+    input_camera = conv.input_cameras(elevation=in_elev, azimuth=in_azim, res=cfg.input_res)
     view_res = cfg.view_res or conv.view_res
     mv_cameras = conv.mv_cameras(view_res)
     timings["load"] = time.perf_counter() - t0
@@ -111,7 +128,7 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
     colors = defects.blur_colors(colors, verts_t, faces_t, cfg.blur).clamp(0, 1)
     shaped = defects.smooth_geometry(verts_t, faces_t, cfg.geometry_smooth)
     shaped = defects.flatten_depth(shaped, cfg.flatten, input_camera.centers[0])
-    shaped = defects.distort_vertices(shaped, cfg.distort, rng["distort"])
+    shaped = _distort_across_input(shaped, cfg.distort, rng["distort"], in_azim)
     mesh = Mesh(shaped.float().contiguous(), faces_t, colors)
     timings["mesh_defects"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
@@ -132,6 +149,16 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
         "timings": timings,
     }
     return RunResult(state=state, ground_truth=gt.to(dev), eval_info=eval_info)
+
+
+def _distort_across_input(vertices: torch.Tensor, amount: float, rng: np.random.Generator,
+                          input_azimuth: float) -> torch.Tensor:
+    """:func:`.defects.distort_vertices` in the input-relative frame (its squeeze is across the
+    input view), for a frame whose input camera sits at ``input_azimuth``. (V, 3) -> (V, 3)."""
+    if input_azimuth == 0.0:  # the frame is input-relative already (bit-identical path)
+        return defects.distort_vertices(vertices, amount, rng)
+    to_input = rotation_about_y(-input_azimuth).to(vertices)
+    return defects.distort_vertices(vertices @ to_input.T, amount, rng) @ to_input
 
 
 # one random stream each (defects.defect_rng); a defect's stream is never shared

@@ -17,15 +17,29 @@ WHITE = (1.0, 1.0, 1.0)
 
 
 def protocol_cameras(convention: str, res: int, elevations=(0.0, 15.0, 30.0), num_azimuths: int = 8,
-                     device=None) -> Cameras:
+                     device=None, input_azimuth: float = 0.0) -> Cameras:
     """The evaluation views, in the convention's input-camera optics (the same distance and
-    field of view as the input image), azimuth 0 = the input view."""
+    field of view as the input image), azimuths relative to the input view: view azimuth
+    ``360 i / num_azimuths + input_azimuth`` in the backbone's frame (``input_azimuth``: the true
+    input camera's, nonzero for frames with absolute azimuth, :func:`camera_azimuth`)."""
     conv = get_convention(convention)
     el = [e for e in elevations for _ in range(num_azimuths)]
-    az = [360.0 * i / num_azimuths for _ in elevations for i in range(num_azimuths)]
+    az = [360.0 * i / num_azimuths + input_azimuth for _ in elevations for i in range(num_azimuths)]
     if conv.input_fov_y_deg is None:
         return Cameras.from_orbit(el, az, conv.input_distance, res, ortho_extent=conv.ortho_extent, device=device)
     return Cameras.from_orbit(el, az, conv.input_distance, res, fov_y_deg=conv.input_fov_y_deg, device=device)
+
+
+def camera_azimuth(cameras: Cameras) -> float:
+    """Azimuth (degrees, ``fancy123.cameras.camera_position``'s: atan2(x, z)) of the first camera."""
+    eye = cameras.centers[0].double()
+    return float(torch.rad2deg(torch.atan2(eye[0], eye[2])))
+
+
+def camera_elevation(cameras: Cameras) -> float:
+    """Elevation (degrees) of the first camera's centre seen from the origin."""
+    eye = cameras.centers[0].double()
+    return float(torch.rad2deg(torch.asin(eye[1] / eye.norm())))
 
 
 def render_views(mesh: Mesh, cameras: Cameras, renderer=None, chunk: int = 8) -> torch.Tensor:

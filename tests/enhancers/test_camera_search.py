@@ -14,7 +14,9 @@ from fancy123.enhancers.camera_search import CameraSearchConfig, camera_search_e
 from fancy123.state import InputError, State
 from fancy123.testing import registered_conventions
 
-LOW = {"view_res": 64, "remesh_faces": 12000, "input_res": 256, "distort": 0.0, "blur": 0.0}
+# MV tiles at the convention's 320 px: the search fits the mesh to their silhouettes, whose
+# misalignment (pixels of a tile) would be five times larger, relatively, on 64 px tiles
+LOW = {"remesh_faces": 12000, "input_res": 256, "distort": 0.0, "blur": 0.0}
 
 
 def _sim(example_object, **over):
@@ -36,11 +38,12 @@ def elevated(example_object):
     return _sim(example_object, input_elevation=20.0)
 
 
-@pytest.mark.parametrize("metric", ["mse", "lpips_alex"])
-def test_recovers_known_elevation(elevated, metric, weights_dir):
+@pytest.mark.parametrize("metric,mv_fit_steps", [("mse", 60), ("lpips_alex", 0)])
+def test_recovers_known_elevation(elevated, metric, mv_fit_steps, weights_dir):
     state = _copy(elevated.state)
     assert state.input_camera is None  # the backbone does not tell
-    out = camera_search_enhancer(state, CameraSearchConfig(metric=metric), StageContext(progress=False))
+    cfg = CameraSearchConfig(metric=metric, mv_fit_steps=mv_fit_steps)
+    out = camera_search_enhancer(state, cfg, StageContext(progress=False))
     found = out.artifacts["input_elevation_found"]
     assert abs(found - _true_elevation(elevated)) <= 2.0, found
     assert abs(_true_elevation(elevated) - 20.0) < 1e-3
@@ -64,7 +67,39 @@ def test_absolute_azimuth_convention_searches_both_angles(example_object):
         est = search_camera(res.state.mesh, res.state.input_image, ABSOLUTE, cfg)
     assert est.evaluated > 19 * 36  # the coarse grid covers both angles
     assert abs(est.elevation - _true_elevation(res)) <= 3.0
-    assert abs(est.azimuth) <= 3.0  # the simulated backbone rotates the input to azimuth 0
+    assert abs(est.azimuth - (-30.0)) <= 3.0  # absolute azimuth: the backbone keeps input_azimuth (-30)
+
+
+@pytest.fixture(scope="module")
+def distorted(example_object):
+    """The lion at the backbone's realistic shape defects (squeeze + bulge 0.3, flattening 0.1)."""
+    return _sim(example_object, input_elevation=40.0, distort=0.3, blur=0.02)
+
+
+def test_mv_fit_undoes_shape_error_for_the_search(distorted, weights_dir):
+    from fancy123.enhancers.camera_search.mv_fit import fit_to_views
+
+    state = distorted.state
+    fit = fit_to_views(state.mesh, state.views, 60, 0.01, 96, 1e5)
+    assert fit.loss_best < 0.6 * fit.loss_start  # the MV silhouettes explained much better
+    assert fit.mesh.faces is state.mesh.faces and torch.equal(fit.mesh.vertex_colors, state.mesh.vertex_colors)
+    true_cam = distorted.eval_info["input_camera"]
+    scorer_cfg = CameraSearchConfig(metric="mse")
+    from fancy123.enhancers.camera_search.search import ViewScorer
+
+    ious = []
+    for mesh in (state.mesh, fit.mesh):  # the input view was no part of the fit, yet its outline improves
+        scorer = ViewScorer(mesh, state.input_image, get_convention("instantmesh"), scorer_cfg)
+        ious.append(float(scorer.iou(scorer.render(true_cam.with_resolution(scorer.res)))[0]))
+    assert ious[1] > ious[0] + 0.05, ious
+
+    # the search on the fitted copy finds the elevation; the state's mesh is left as it was
+    s = _copy(state)
+    before = s.mesh.vertices.clone()
+    with_fit = camera_search_enhancer(s, CameraSearchConfig(metric="lpips_alex"), StageContext(progress=False))
+    assert torch.equal(with_fit.mesh.vertices, before)
+    assert with_fit.artifacts["camera_estimate"].mv_fit is not None
+    assert abs(with_fit.artifacts["input_elevation_found"] - 40.0) <= 2.0
 
 
 def test_empty_or_disjoint_silhouette_is_a_clear_error(elevated):

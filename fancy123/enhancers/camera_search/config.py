@@ -36,6 +36,13 @@ class CameraSearchConfig:
     refine_steps: int = param(0, "Adam steps refining the found angles after the fine grid (0: none; each "
                                  "LPIPS step costs about as much as 6 grid cameras)", ge=0)
     refine_lr: float = param(0.3, "Adam learning rate of the refinement (degrees per step)", gt=0)
+    mv_fit_steps: int = param(60, "before searching, fit a copy of the mesh to the backbone's MV silhouettes "
+                                  "(known cameras) by this many Adam steps on per-face Jacobians, so that a "
+                                  "squeezed or bulged mesh stops pulling the search off (0: search the mesh "
+                                  "as it is; the state's mesh is never changed)", ge=0)
+    mv_fit_lr: float = param(0.01, "Adam learning rate of the MV-silhouette fit", gt=0)
+    mv_fit_res: int = param(96, "MV silhouettes compared at this size in the fit (pixels)", ge=16)
+    mv_fit_laplacian: float = param(2e4, "weight of the mean squared Laplacian of the fit's offset", ge=0)
     ambiguity: float = param(0.1, "warn (and lower the confidence) when the second-best basin's distance "
                                   "is within this fraction of the best's", ge=0, le=1)
     chunk: int = param(16, "candidate renders per batch (memory bound)", ge=1)

@@ -21,8 +21,9 @@ import torch.nn.functional as F
 from ...cameras import Cameras
 from ...conventions import Convention
 from ...render import render_rgba
-from ...state import InputError, Mesh
+from ...state import InputError, Mesh, Views
 from .config import CameraSearchConfig
+from .mv_fit import fit_to_views
 
 log = logging.getLogger(__name__)
 WHITE = (1.0, 1.0, 1.0)
@@ -39,7 +40,9 @@ class CameraEstimate:
         confidence: relative gap (in [0, 1]) between the best and the second-best basin of the
             coarse grid (1 - best / second); near 0 means two cameras explain the input equally.
         runner_up: (elevation, azimuth, loss) of the second-best basin, or None.
-        seconds: wall time of the search.
+        seconds: wall time of the search (the MV fit included).
+        mv_fit: (silhouette loss before, after, seconds) of the MV-silhouette fit, None without one;
+            ``loss`` and ``iou`` are of the fitted mesh then.
     """
 
     elevation: float
@@ -53,6 +56,7 @@ class CameraEstimate:
     seconds: float = 0.0
     evaluated: int = 0
     notes: list[str] = field(default_factory=list)
+    mv_fit: tuple[float, float, float] | None = None
 
     def cameras(self, conv: Convention, res: int | tuple[int, int], device=None) -> Cameras:
         """The camera as a one-camera batch rendering at ``res``."""
@@ -189,12 +193,20 @@ def _basins(loss: np.ndarray, wrap_azimuth: bool) -> list[tuple[int, ...]]:
 
 
 def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: CameraSearchConfig,
-                  renderer=None) -> CameraEstimate:
+                  renderer=None, views: Views | None = None) -> CameraEstimate:
     """Find the input image's camera for ``mesh`` (in the backbone's frame).
+
+    ``views``: the backbone's MV images; with ``cfg.mv_fit_steps > 0`` a copy of the mesh is first
+    fitted to their silhouettes (:mod:`.mv_fit`) and the search renders that copy.
 
     Raises InputError when the input's silhouette overlaps no render of any searched camera."""
     t0 = time.perf_counter()
-    scorer = ViewScorer(mesh, input_image, conv, cfg, renderer)
+    scorer = ViewScorer(mesh, input_image, conv, cfg, renderer)  # checks the input first
+    fit = None
+    if cfg.mv_fit_steps > 0 and views is not None and len(views) > 0:
+        fit = fit_to_views(mesh, views, cfg.mv_fit_steps, cfg.mv_fit_lr, cfg.mv_fit_res, cfg.mv_fit_laplacian,
+                           renderer)
+        scorer.mesh = fit.mesh
     mode = cfg.mode
     if mode == "auto":
         mode = ("full" if not conv.input_aligned else
@@ -258,6 +270,8 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     _, iou = scorer.score(np.array([el0]), np.array([az0]), scale, fov)
     est = CameraEstimate(el0, float((az0 + 180) % 360 - 180), scale, fov if fov is not None else conv.input_fov_y_deg,
                          best_loss, float(iou[0]), confidence, runner, time.perf_counter() - t0, evaluated + 1)
+    if fit is not None:
+        est.mv_fit = (fit.loss_start, fit.loss_best, fit.seconds)
     if runner is not None and confidence < cfg.ambiguity:
         est.notes.append(f"ambiguous: best basin elevation {est.elevation:.1f}, azimuth {est.azimuth:.1f} "
                          f"({best_loss:.4f}) vs elevation {runner[0]:.1f}, azimuth {runner[1]:.1f} "
