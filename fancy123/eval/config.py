@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..config import param
+from ..config import param, section
+from ..enhancers.camera_search.config import CameraSearchConfig
 
 
 @dataclass
@@ -22,6 +23,8 @@ class EvalConfig:
                                "(found on the imported mesh), or auto (input_camera when the convention is "
                                "input-aligned, else camera_search); then its bounding box is fitted to the mesh's",
                        choices=["auto", "input_camera", "camera_search"])
+    align_search: CameraSearchConfig = section(CameraSearchConfig, "the search of eval.align=camera_search (the "
+                                                                   "camera_search enhancer's settings and defaults)")
 
 
 @dataclass

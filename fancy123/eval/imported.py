@@ -16,8 +16,8 @@ per object, named as the object's folder. The flow:
 
 Alignment (``eval.align``): ``input_camera`` puts the true input camera where an input-aligned
 backbone puts it (azimuth 0; the true elevation when the convention's elevation is absolute,
-else 0); ``camera_search`` finds it on the imported mesh (:func:`search_camera`, the
-convention's search mode: the full search for backbones not posed like the input) and rotates
+else 0); ``camera_search`` finds it on the imported mesh (:func:`search_input_camera`: elevation
+and azimuth for backbones not posed like the input, in the picture's own optics) and rotates
 the scan so the true camera lands on the found one; ``auto`` is the first for input-aligned
 conventions, the second otherwise. Then the scan's bounding box is fitted to the imported
 mesh's (centre, largest side: the normalisation of the geometry metrics), so the 24 views in
@@ -255,25 +255,76 @@ def true_input_camera(inputs: InputSet, rot: torch.Tensor, scale: float, shift: 
     return cam if device is None else cam.to(device)
 
 
+def surface_frame(mesh) -> tuple[torch.Tensor, float]:
+    """Rotation-invariant placement of a mesh: the area-weighted centroid of its faces (3,) and
+    the area-weighted RMS distance of the face centroids from it (float64)."""
+    v = mesh.vertices.detach().double().cpu()
+    tri = v[mesh.faces.cpu()]
+    area = torch.linalg.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]).norm(dim=-1)
+    w = area / area.sum().clamp_min(1e-30)
+    centres = tri.mean(1)
+    c = (w[:, None] * centres).sum(0)
+    return c, float((w * (centres - c).square().sum(-1)).sum().sqrt())
+
+
+def search_input_camera(scan, mesh, picture: torch.Tensor, conv, inputs: InputSet, cfg, renderer=None):
+    """The picture's camera in the frame of ``mesh`` (the backbone's output) and the rotation
+    taking the scan's frame to it: ``(estimate, rot)``, found by :func:`search_camera`.
+
+    A copy of the mesh is placed where the turned scan would sit when the picture was rendered
+    (its surface centroid and RMS radius matched to the scan's, the rotation kept), rendered in
+    the picture's own optics (``inputs``) and compared with the picture as written, so the
+    backbone's own scale and centre do not bias the angles. The centroid's place depends on the
+    rotation, so a second search starts from the first one's (when the scan's centroid is off its
+    origin). ``cfg.mode=auto`` searches the elevation for an input-aligned convention with
+    relative azimuth, else elevation and azimuth (the field of view is the picture's, known); the
+    fine grid spans at least half the coarse step."""
+    from ..enhancers.camera_search import search_camera
+
+    c_m, r_m = surface_frame(mesh)
+    c_s, r_s = surface_frame(scan)
+    optics = dataclasses.replace(conv, input_distance=inputs.distance, input_fov_y_deg=inputs.fov_y_deg,
+                                 ortho_extent=inputs.ortho_extent if inputs.fov_y_deg is None else conv.ortho_extent)
+    mode = cfg.mode
+    if mode == "auto":
+        mode = "elevation" if conv.input_aligned and not conv.azimuth_absolute else "elevation_azimuth"
+    # the fine grid covers the coarse grid's gaps (the enhancer's defaults leave +-3 degrees around a
+    # 10-degree azimuth grid: up to 2 degrees off for a camera between two coarse points)
+    coarse = cfg.elevation_step if mode == "elevation" else max(cfg.elevation_step, cfg.azimuth_step)
+    cfg = dataclasses.replace(cfg, mode=mode, fine_span=max(cfg.fine_span, coarse / 2))
+    centred = (mesh.vertices.detach().double().cpu() - c_m) * (r_s / max(r_m, 1e-12))
+    centre, est, rot = c_s, None, None
+    for _ in range(2 if float(c_s.norm()) > 1e-3 * r_s else 1):
+        placed = mesh.with_(vertices=(centred + centre).to(mesh.vertices.dtype).to(mesh.device))
+        est = search_camera(placed, picture.to(mesh.device), optics, cfg, renderer)
+        # camera coordinates agree: scan --(true camera)--> camera --(found camera)^-1--> backbone frame
+        rot = _orbit_rotation(est.elevation, est.azimuth).T @ _orbit_rotation(inputs.elevation, inputs.azimuth)
+        centre = rot @ c_s
+    return est, rot
+
+
 def align_ground_truth(gt, state, inputs: InputSet, mode: str = "auto", search_cfg=None, renderer=None,
-                       res: tuple[int, int] | None = None):
+                       res: tuple[int, int] | None = None, picture: torch.Tensor | None = None):
     """The scan ``gt`` (project frame, as :func:`write_inputs` rendered it) in the frame of the
     backbone stage's ``state``, and the input picture's camera there.
 
-    Reads only the backbone's state (its mesh, input picture and convention) and never hands the
-    scan to it. The rotation: ``input_camera`` turns the scan so the true input camera sits where
-    an input-aligned backbone puts its input view (azimuth 0; the true elevation when the
-    convention's elevation is absolute, else elevation 0); ``camera_search`` finds the input camera
-    on the mesh and turns the true one onto it. Then the scan's bounding box is fitted to the
-    mesh's (centre, largest side).
+    Reads only the backbone's state (its mesh and convention) and the picture, and never hands
+    the scan to it. The rotation: ``input_camera`` turns the scan so the true input camera sits
+    where an input-aligned backbone puts its input view (azimuth 0; the true elevation when the
+    convention's elevation is absolute, else elevation 0); ``camera_search`` finds the picture's
+    camera on the mesh (:func:`search_input_camera`) and turns the true one onto it. Then the
+    scan's bounding box is fitted to the mesh's (centre, largest side).
 
-    Returns ``(gt_aligned, camera, info)``: ``camera`` the picture's true camera in the backbone's
-    frame (:func:`true_input_camera`, rendering at ``res``, default the state's input size);
-    ``info`` scalar columns: ``align_scale`` and, with the search, ``align_elevation_found``,
-    ``align_azimuth_found``, ``align_confidence``, ``align_iou``."""
+    ``picture``: (H, W, 4) the input picture as written (default: the state's input image);
+    ``res``: the size the returned camera renders (default the picture's). Returns
+    ``(gt_aligned, camera, info)``: ``camera`` the picture's true camera in the backbone's frame
+    (:func:`true_input_camera`); ``info`` scalar columns: ``align_scale`` and, with the search,
+    ``align_elevation_found``, ``align_azimuth_found``, ``align_confidence``, ``align_iou``."""
     from ..conventions import get_convention
+    from ..enhancers.camera_search import CameraSearchConfig
 
     conv = get_convention(state.convention)
+    picture = state.input_image if picture is None else picture
     if mode not in ALIGN_MODES:
         raise InputError(f"eval.align={mode}: must be one of {', '.join(ALIGN_MODES)}")
     if mode == "auto":
@@ -282,20 +333,17 @@ def align_ground_truth(gt, state, inputs: InputSet, mode: str = "auto", search_c
     if mode == "input_camera":
         rot = _yaw_pitch(conv, inputs.elevation, inputs.azimuth).double()
     else:
-        from ..enhancers.camera_search import CameraSearchConfig, search_camera
-
-        est = search_camera(state.mesh, state.input_image, conv, search_cfg or CameraSearchConfig(), renderer)
+        est, rot = search_input_camera(gt, state.mesh, picture, conv, inputs, search_cfg or CameraSearchConfig(),
+                                       renderer)
         for note in est.notes:
             log.warning("eval alignment: %s", note)
-        # camera coordinates agree: scan --(true camera)--> camera --(found camera)^-1--> backbone frame
-        rot = _orbit_rotation(est.elevation, est.azimuth).T @ _orbit_rotation(inputs.elevation, inputs.azimuth)
         info.update(align_elevation_found=est.elevation, align_azimuth_found=est.azimuth,
                     align_confidence=est.confidence, align_iou=est.iou)
     rotated = gt.vertices.detach().double().cpu() @ rot.T
     s, t = fit_bounding_box(rotated, state.mesh.vertices.detach().double().cpu())
     info["align_scale"] = s
     aligned = gt.with_(vertices=(rotated * s + t).to(gt.vertices.dtype).to(gt.device))
-    cam = true_input_camera(inputs, rot, s, t, res or tuple(state.input_image.shape[:2]), state.device)
+    cam = true_input_camera(inputs, rot, s, t, res or tuple(picture.shape[:2]), state.device)
     return aligned.to(state.device), cam, info
 
 

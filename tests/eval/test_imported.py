@@ -67,7 +67,7 @@ class LayoutConfig:
     outputs: str | None = param(None, "the folder the tool wrote")
     sample: str = param("", "the sample's name inside outputs")
     run: bool = param(False, "run mode (not in this test backbone)")
-    convention: str = param("instantmesh", "the files' convention", choices=["instantmesh"])
+    convention: str = param("instantmesh", "the files' convention (InstantMesh's file frame and views)")
     input: str | None = param(None, "the input picture", follows="${input}")
     input_res: int = param(512, "side of the recentred input image", ge=16, follows="${input_res}")
 
@@ -78,7 +78,7 @@ def layout_backbone(cfg: LayoutConfig, ctx):
     if not mesh.is_file():
         raise InputError(f"backbone.outputs={out}: no meshes/{cfg.sample}.obj")
     return mesh_backbone(MeshBackboneConfig(mesh=str(mesh), views=str(views), input=cfg.input,
-                                            input_res=cfg.input_res), ctx)
+                                            input_res=cfg.input_res, convention=cfg.convention), ctx)
 
 
 class _LayoutPlugin:
@@ -195,6 +195,37 @@ def test_real_outputs_are_aligned_and_every_stage_scored(folder, layout_backbone
     assert wrong["psnr"] < b["psnr"] - 3 and wrong["normal_err"] > b["normal_err"] + 10
 
 
+SEARCH = {"eval.align_search.metric": "mse", "eval.align_search.res": 48}
+
+
+def test_camera_search_alignment_in_an_evaluation(folder, layout_backbone_plugin):
+    """eval.align=camera_search on InstantMesh's files (input-aligned: the search finds the
+    elevation), and eval.align=auto on a backbone not posed like the input (a test convention
+    with input_aligned=False: the full search), whose output is turned by an unknown yaw."""
+    tmp_path, _ = folder
+    runner.evaluate(_cfg(tmp_path, layout_backbone_plugin, **SEARCH, **{"eval.align": "camera_search"}),
+                    tmp_path / "run")
+    b = summary_row(tmp_path / "run")
+    assert b["align_elevation_found"] == pytest.approx(0.0, abs=1.5) and b["psnr"] > 27 and b["input_iou"] > 0.95
+
+    unposed = dataclasses.replace(get_convention("instantmesh"), name="unposed_test", input_aligned=False,
+                                  azimuth_absolute=True)
+    write_stock_layout(backbone_frame_scan(load_gso_object(tmp_path / "data" / "lion"), yaw=105.0),
+                       tmp_path / "unposed", "lion")  # the input camera (azimuth -30) lands at azimuth 75
+    with registered_conventions(unposed):
+        runner.evaluate(_cfg(tmp_path, layout_backbone_plugin, outputs="unposed", **SEARCH,
+                             **{"backbone.convention": "unposed_test", "eval.align_search.elevation_step": 15,
+                                "eval.align_search.azimuth_step": 15}), tmp_path / "run_unposed")
+    u = summary_row(tmp_path / "run_unposed")
+    assert u["align_azimuth_found"] == pytest.approx(75.0, abs=1.5)
+    assert u["align_elevation_found"] == pytest.approx(0.0, abs=1.5)
+    assert u["psnr"] > 27 and u["cd"] < 0.005 and u["input_iou"] > 0.95
+
+
+def summary_row(run, stage="backbone"):
+    return {k: float(v) for k, v in _rows(run)[stage].items() if k not in ("object", "stage") and v != ""}
+
+
 def test_objects_without_outputs_are_skipped_in_one_line(folder, layout_backbone_plugin, caplog):
     tmp_path, _ = folder
     shutil.copytree(EXAMPLE_OBJECT, tmp_path / "data" / "cat")  # an object with no sample in outputs/
@@ -251,20 +282,18 @@ def test_settings_an_import_evaluation_needs(folder, layout_backbone_plugin):
 
 
 def test_camera_search_aligns_a_backbone_not_posed_like_the_input():
-    """A backbone whose output is turned by an unknown yaw (not input-aligned, as TRELLIS): the
-    search finds the input camera on its mesh and the scan lands on the mesh."""
+    """A backbone whose output is turned by an unknown yaw (not input-aligned, as TRELLIS), at its
+    own scale and centre: the search finds the picture's camera on its mesh and the scan lands
+    on the mesh."""
     conv = dataclasses.replace(get_convention("instantmesh"), name="unposed_test", input_aligned=False,
                                azimuth_absolute=True)
     scan = marker_mesh(subdivisions=3)
     yaw = 100.0  # the true camera (azimuth -30 of the scan) sits at azimuth 70 of the output
     out = scan.with_(vertices=scan.vertices @ rotation_about_y(yaw).T * 0.7 + torch.tensor([0.05, 0.0, -0.05]))
-    with torch.no_grad():
-        picture = render_rgba(out, conv.input_cameras(0.0, -30.0 + yaw, res=96), background=(0, 0, 0))[0]
-    picture = torch.cat([picture[..., :3] / picture[..., 3:].clamp_min(1e-4), picture[..., 3:]], -1).clamp(0, 1)
-    state = State(input_image=picture, mesh=out, convention=conv.name)
-    search = CameraSearchConfig(metric="mse", res=48, elevation_step=10, azimuth_step=10, fov_range=[20, 40],
-                                fov_steps=3)
     inputs = InputSet.for_convention(".", "instantmesh", 0.0, -30.0, 96)
+    picture = render_input(scan, inputs)
+    state = State(input_image=picture, mesh=out, convention=conv.name)
+    search = CameraSearchConfig(metric="mse", res=48, elevation_step=10, azimuth_step=10)
     with registered_conventions(conv):
         aligned, cam, info = align_ground_truth(scan, state, inputs, "auto", search)
     assert info["align_azimuth_found"] == pytest.approx(-30.0 + yaw, abs=1.5)
@@ -272,8 +301,12 @@ def test_camera_search_aligns_a_backbone_not_posed_like_the_input():
     assert info["align_scale"] == pytest.approx(0.7, rel=0.02)
     err = (aligned.vertices - out.vertices).norm(dim=-1)
     assert float(err.max()) < 0.03 * 0.7 * 2  # within 3% of the extent
-    azimuth = math.degrees(math.atan2(float(cam.centers[0, 0]), float(cam.centers[0, 2])))
-    assert azimuth == pytest.approx(-30.0 + yaw, abs=1.5)
+    # the picture's camera in the output's frame sees the output as the picture shows the scan
+    with torch.no_grad():
+        seen = render_rgba(out, cam, background=(0, 0, 0))[0]
+    inter = ((seen[..., 3] > 0.5) & (picture[..., 3] > 0.5)).sum()
+    union = ((seen[..., 3] > 0.5) | (picture[..., 3] > 0.5)).sum()
+    assert float(inter / union) > 0.95
 
 
 def test_input_picture_is_rendered_at_the_given_camera():
