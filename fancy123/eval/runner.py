@@ -23,7 +23,7 @@ from ..state import InputError
 from . import cache
 from .config import DataConfig, EvalConfig
 from .imported import InputSet, MissingOutputs, align_ground_truth, is_import_backbone, read_picture, sample_files
-from .protocol import Evaluator, on_white, protocol_cameras
+from .protocol import Evaluator, camera_azimuth, camera_elevation, on_white, protocol_cameras
 
 log = logging.getLogger(__name__)
 EVAL_SECTIONS = ("eval", "data")  # the top-level keys fancy123-eval adds to the run config
@@ -165,8 +165,10 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
                                  f"backbone=simulated or a backbone's import mode (backbone.outputs=DIR)")
             else:
                 gt, eval_info, aligned = result.ground_truth, result.eval_info, {}
+            true_cam = eval_info.get("input_camera")
             cams = protocol_cameras(state.convention, protocol.res, tuple(protocol.elevations),
-                                    protocol.num_azimuths, device=state.device)
+                                    protocol.num_azimuths, device=state.device,
+                                    input_azimuth=0.0 if true_cam is None else camera_azimuth(true_cam))
             # a ground-truth backbone renders its input picture on the convention's background
             # (render_rgba); eval_info["input_background"] may say otherwise (None: straight alpha)
             background = eval_info.get("input_background", get_convention(state.convention).background)
@@ -177,9 +179,8 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
                                           input_background=background)
             features.update({f"{m}/gt": f for m, f in ev.dataset_features(None).items()})
             tiles.append(_tile(on_white(input_image, background)))
-            eye = eval_info["input_camera"].centers[0] if "input_camera" in eval_info else None
-            holder["truth"] = {} if eye is None else {  # the true input camera, for camera_search's columns
-                "input_elevation_true": float(torch.rad2deg(torch.asin(eye[1] / eye.norm())))}
+            holder["truth"] = {} if true_cam is None else {  # the true input camera, for camera_search's columns
+                "input_elevation_true": camera_elevation(true_cam), "input_azimuth_true": camera_azimuth(true_cam)}
             holder["truth"].update(aligned)
             tiles.extend(_tile(ev.gt_images[v]) for v in GRID_VIEWS)
         t0 = time.perf_counter()
