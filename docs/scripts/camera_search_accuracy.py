@@ -9,6 +9,11 @@ gives the same columns per object with
     python docs/scripts/camera_search_accuracy.py OBJ1,OBJ2,... -10,0,20,40 lpips_alex,mse \\
         ['{"res": 256}'] [--convention lgm] [--azimuth -30]
 
+Each backbone run's mesh is fitted to its MV silhouettes once (``mv_fit_*`` of the settings;
+``{"mv_fit_steps": 0}`` searches the mesh as it is) and every metric searches that copy, as
+``search_camera`` does inside. ``--convention lgm`` uses LGM's camera layout (registered here
+when no installed backbone plugin provides ``lgm``).
+
 ``--convention``: the simulated backbone's convention (``instantmesh``: relative azimuth, the
 input rotated to azimuth 0; ``lgm``: absolute azimuth, the input kept at ``--azimuth``, default
 the backbone's). For conventions that search the azimuth, each line also says whether the found
@@ -40,7 +45,7 @@ from fancy123.components import StageContext
 from fancy123.conventions import Convention, convention_names, get_convention
 from fancy123.enhancers.camera_search.config import CameraSearchConfig
 from fancy123.enhancers.camera_search.mv_fit import fit_to_views
-from fancy123.enhancers.camera_search.search import WHITE, make_cameras, search_camera, target_images
+from fancy123.enhancers.camera_search.search import WHITE, make_cameras, search_camera, search_metric, target_images
 from fancy123.eval.protocol import camera_azimuth, camera_elevation
 from fancy123.render import default_renderer, render_rgba
 from fancy123.testing import registered_conventions
@@ -161,7 +166,8 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
             fit = fit_to_views(res.state.mesh, res.state.views, base.mv_fit_steps, base.mv_fit_lr, base.mv_fit_res,
                                base.mv_fit_laplacian, ctx.renderer)
             for m in args.metrics.split(","):
-                cfg = CameraSearchConfig(metric=m, **{**extra, "mv_fit_steps": 0})
+                cfg = CameraSearchConfig(metric=search_metric(m, fitted=base.mv_fit_steps > 0),
+                                         **{**extra, "mv_fit_steps": 0})
                 t = time.time()
                 est = search_camera(fit.mesh, res.state.input_image, conv, cfg, ctx.renderer)
                 row = {"object": name, "convention": conv.name, "true": round(true_el, 2), "metric": m,

@@ -154,3 +154,4 @@ def test_auto_metric_is_lpips_with_its_weights_and_mse_without(tmp_path, monkeyp
     assert "lpips_alex.pth" in caplog.text and "metric=mse" in caplog.text
     (tmp_path / "lpips_alex.pth").write_bytes(b"")  # only its presence is checked here
     assert search_metric("auto") == "lpips_alex"
+    assert search_metric("auto", fitted=True) == "mse"  # a mesh fitted to the MV silhouettes

@@ -20,8 +20,9 @@ class CameraSearchConfig:
                               "elevation_azimuth, or full (azimuth, elevation and field of view)",
                       choices=MODES)
     metric: str = param("auto", "image distance of the search: lpips_alex, lpips_vgg, mse (masked RGB + "
-                                "silhouette MSE), or auto (lpips_alex when its weights are found, else "
-                                "mse with a warning)", choices=METRICS)
+                                "silhouette MSE), or auto (mse when the mesh is fitted to the MV "
+                                "silhouettes first; else lpips_alex when its weights are found, else mse "
+                                "with a warning)", choices=METRICS)
     res: int = param(128, "side of the renders compared with the (downsampled) input (pixels)", ge=32)
     elevation_step: float = param(3.0, "coarse elevation step over -90..90 (degrees)", gt=0, le=30)
     azimuth_step: float = param(10.0, "coarse azimuth step over 0..360 (degrees; modes that search it)",

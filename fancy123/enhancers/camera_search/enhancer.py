@@ -36,7 +36,7 @@ def find_input_camera(state: State, cfg: CameraSearchConfig | Mapping | None, ct
         est = search_camera(mesh, state.input_image, conv, cfg, ctx.renderer, state.views)
     log.info("camera_search: elevation %.1f, azimuth %.1f, scale %.2f, fov %s, confidence %.2f, IoU %.3f "
              "(%s, %d cameras, %.1f s)", est.elevation, est.azimuth, est.scale,
-             "ortho" if est.fov_y_deg is None else f"{est.fov_y_deg:.1f}", est.confidence, est.iou, cfg.metric,
+             "ortho" if est.fov_y_deg is None else f"{est.fov_y_deg:.1f}", est.confidence, est.iou, est.metric,
              est.evaluated, est.seconds)
     if est.mv_fit is not None:
         log.info("camera_search: mesh fitted to the %d MV silhouettes first (loss %.4g -> %.4g, %.1f s)",

@@ -1,6 +1,7 @@
 """The camera search itself: score candidate input cameras by comparing renders of the mesh
-with the input image, find the best basin of a coarse grid, refine it on a fine grid and by
-gradient descent, and say how sure the answer is.
+(first fitted to the backbone's MV silhouettes, :mod:`.mv_fit`) with the input image, find the
+best basin of a coarse grid, refine it on a fine grid and by gradient descent, and say how sure
+the answer is.
 
 Angles are degrees in the project frame (``fancy123.cameras``); a candidate is (elevation,
 azimuth) at a field of view and a distance multiplier ``scale`` applied to the convention's
@@ -43,6 +44,7 @@ class CameraEstimate:
         seconds: wall time of the search (the MV fit included).
         mv_fit: (silhouette loss before, after, seconds) of the MV-silhouette fit, None without one;
             ``loss`` and ``iou`` are of the fitted mesh then.
+        metric: the metric searched with (what ``auto`` resolved to).
     """
 
     elevation: float
@@ -57,6 +59,7 @@ class CameraEstimate:
     evaluated: int = 0
     notes: list[str] = field(default_factory=list)
     mv_fit: tuple[float, float, float] | None = None
+    metric: str = ""
 
     def cameras(self, conv: Convention, res: int | tuple[int, int], device=None) -> Cameras:
         """The camera as a one-camera batch rendering at ``res``."""
@@ -84,7 +87,7 @@ class ViewScorer:
     ``cfg.res`` (renders are made at that size directly)."""
 
     def __init__(self, mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: CameraSearchConfig,
-                 renderer=None):
+                 renderer=None, fitted: bool = False):
         h, w = input_image.shape[:2]
         if h != w:
             raise InputError(f"camera_search: the input image must be square (recentred), got {h}x{w}")
@@ -95,7 +98,7 @@ class ViewScorer:
             raise InputError("camera_search: the input image's alpha is empty (no object to match); "
                              "give an RGBA picture with the object opaque, or input_background_removal=rembg")
         self.lpips = None
-        self.metric = search_metric(cfg.metric)
+        self.metric = search_metric(cfg.metric, fitted)
         if self.metric.startswith("lpips"):
             from ...metrics.lpips import get_lpips
             self.lpips = get_lpips(self.metric.split("_")[1], device=mesh.device)
@@ -143,12 +146,16 @@ def target_images(input_image: torch.Tensor, res: int) -> tuple[torch.Tensor, to
     return small[..., :3], small[..., 3]
 
 
-def search_metric(name: str) -> str:
-    """The metric ``auto`` stands for: ``lpips_alex`` when its weights are found (the more
-    accurate search, docs/fidelity.md), else ``mse`` with a warning saying where the weights go,
-    so the stage runs without network weights. Other names are returned as they are."""
+def search_metric(name: str, fitted: bool = False) -> str:
+    """The metric ``auto`` stands for: ``mse`` for a mesh fitted to the MV silhouettes first
+    (``fitted``: its outline is then evidence, and masked MSE, which compares outlines, was the
+    more accurate search; docs/fidelity.md), else ``lpips_alex`` when its weights are found (more
+    robust to a wrong outline), else ``mse`` with a warning saying where the weights go, so the
+    stage runs without network weights. Other names are returned as they are."""
     if name != "auto":
         return name
+    if fitted:
+        return "mse"
     from ...metrics.lpips import resolve_weights
     try:
         resolve_weights("alex")
@@ -201,9 +208,10 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
 
     Raises InputError when the input's silhouette overlaps no render of any searched camera."""
     t0 = time.perf_counter()
-    scorer = ViewScorer(mesh, input_image, conv, cfg, renderer)  # checks the input first
+    fitting = cfg.mv_fit_steps > 0 and views is not None and len(views) > 0
+    scorer = ViewScorer(mesh, input_image, conv, cfg, renderer, fitting)  # checks the input first
     fit = None
-    if cfg.mv_fit_steps > 0 and views is not None and len(views) > 0:
+    if fitting:
         fit = fit_to_views(mesh, views, cfg.mv_fit_steps, cfg.mv_fit_lr, cfg.mv_fit_res, cfg.mv_fit_laplacian,
                            renderer)
         scorer.mesh = fit.mesh
@@ -270,6 +278,7 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     _, iou = scorer.score(np.array([el0]), np.array([az0]), scale, fov)
     est = CameraEstimate(el0, float((az0 + 180) % 360 - 180), scale, fov if fov is not None else conv.input_fov_y_deg,
                          best_loss, float(iou[0]), confidence, runner, time.perf_counter() - t0, evaluated + 1)
+    est.metric = scorer.metric
     if fit is not None:
         est.mv_fit = (fit.loss_start, fit.loss_best, fit.seconds)
     if runner is not None and confidence < cfg.ambiguity:
