@@ -1,0 +1,71 @@
+"""Pictures of camera-search cases (docs/fidelity.md, "Camera search"): one row per
+(object, input elevation) with the input, the backbone's mesh at the true camera, the mesh
+fitted to the MV silhouettes at the true camera, and that fitted mesh at the found camera (the
+search at its defaults), each labelled.
+
+    python docs/scripts/camera_search_failures.py OBJ:ELEV,OBJ:ELEV,... docs/img/OUT.png
+"""
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image, ImageDraw
+
+from fancy123.backbones.simulated import simulated_backbone
+from fancy123.components import StageContext
+from fancy123.conventions import get_convention
+from fancy123.enhancers.camera_search.config import CameraSearchConfig
+from fancy123.enhancers.camera_search.mv_fit import fit_to_views
+from fancy123.enhancers.camera_search.search import WHITE, make_cameras, search_camera, search_metric
+from fancy123.eval.protocol import camera_elevation
+from fancy123.render import default_renderer, render_rgba
+
+TILE, LABEL = 256, 18
+
+
+def tile(rgb: torch.Tensor, text: str) -> np.ndarray:
+    img = Image.fromarray((rgb.clamp(0, 1).cpu().numpy() * 255).astype(np.uint8)).resize((TILE, TILE), Image.LANCZOS)
+    canvas = Image.new("RGB", (TILE, TILE + LABEL), "white")
+    canvas.paste(img, (0, LABEL))
+    ImageDraw.Draw(canvas).text((3, 3), text, fill=(0, 0, 0))
+    return np.asarray(canvas)
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    cases = [(c.rsplit(":", 1)[0], float(c.rsplit(":", 1)[1])) for c in sys.argv[1].split(",")]
+    out = Path(sys.argv[2])
+    root = Path(os.environ.get("FANCY123_GSO_ROOT", "shared/gso"))
+    ctx = StageContext(renderer=default_renderer())
+    conv = get_convention("instantmesh")
+    cfg = CameraSearchConfig()
+    rows = []
+    for name, el in cases:
+        res = simulated_backbone({"input_elevation": el, "object": str(root / name)}, ctx)
+        true_el = camera_elevation(res.eval_info["input_camera"])
+        fit = fit_to_views(res.state.mesh, res.state.views, cfg.mv_fit_steps, cfg.mv_fit_lr, cfg.mv_fit_res,
+                           cfg.mv_fit_laplacian, ctx.renderer)
+        metric = search_metric(cfg.metric, fitted=True)
+        est = search_camera(fit.mesh, res.state.input_image, conv,
+                            CameraSearchConfig(metric=metric, mv_fit_steps=0), ctx.renderer)
+        cams = make_cameras(conv, [true_el, est.elevation], [0.0, 0.0], 1.0, None, 256)
+        with torch.no_grad():
+            initial = render_rgba(res.state.mesh, cams[0], background=WHITE, renderer=ctx.renderer)[0, ..., :3]
+            fitted = render_rgba(fit.mesh, cams, background=WHITE, renderer=ctx.renderer)[..., :3]
+        img = res.state.input_image
+        inp = img[..., :3] * img[..., 3:] + (1 - img[..., 3:])
+        rows.append(np.concatenate([
+            tile(inp, f"{name[:24]} input, el {true_el:.0f}"),
+            tile(initial, f"backbone mesh at el {true_el:.0f} (true)"),
+            tile(fitted[0], f"MV-fitted mesh at el {true_el:.0f} (true)"),
+            tile(fitted[1], f"MV-fitted at el {est.elevation:.0f} (found, {metric}, conf {est.confidence:.2f})"),
+        ], 1))
+        print(name, el, "found", est.elevation, "confidence", round(est.confidence, 3), flush=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.concatenate(rows, 0)).save(out)
+
+
+if __name__ == "__main__":
+    main()
