@@ -171,6 +171,7 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
                 t = time.time()
                 est = search_camera(fit.mesh, res.state.input_image, conv, cfg, ctx.renderer)
                 row = {"object": name, "convention": conv.name, "true": round(true_el, 2), "metric": m,
+                       "searched_with": est.metric,
                        "found": round(est.elevation, 2), "true_az": round(true_az, 2), "az": round(est.azimuth, 2),
                        "conf": round(est.confidence, 3), "iou": round(est.iou, 3),
                        "s": round(time.time() - t + fit.seconds, 2), "fit_s": round(fit.seconds, 2),
