@@ -29,7 +29,9 @@ def _names(kind):
 
 @pytest.mark.parametrize("name", _names("backbone"))
 def test_every_backbone_config_composes_and_validates(name):
-    cfg = _compose([f"backbone={name}", *REQUIRED.get(name, [])])
+    # enhancers=[]: the default list needs MV images, which backbones without them refuse
+    # before they run (tests/core/test_registry.py)
+    cfg = _compose([f"backbone={name}", "enhancers=[]", *REQUIRED.get(name, [])])
     plan = plan_run(cfg)
     comp, settings = plan.backbone
     assert cfg.backbone.name == name and comp.name == name
