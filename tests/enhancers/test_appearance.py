@@ -122,15 +122,18 @@ def test_zero_iterations_is_direct_unprojection(warped_state):
 # do not need): 4 perspective views in a row, absolute azimuths (LGM-like), and 6 orthographic
 # views on grey including top and bottom (CRM-like).
 _IDENTITY = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
+# Other view layouts (LGM-like perspective row, CRM-like orthographic grey tiles with top and
+# bottom views); the azimuth stays relative, so the simulated object is posed as in the layouts
+# these tests were written for (an absolute azimuth keeps the scan's own pose instead).
 OTHER_CONVENTIONS = {
     "perspective_row": replace(INSTANTMESH, name="test_perspective_row", elevations=(0, 0, 0, 0),
                                azimuths=(0, 90, 180, 270), distance=1.5, fov_y_deg=49.1, view_res=256,
-                               grid=(1, 4), input_distance=1.5, input_fov_y_deg=49.1, azimuth_absolute=True,
+                               grid=(1, 4), input_distance=1.5, input_fov_y_deg=49.1,
                                mesh_to_project=_IDENTITY),
     "orthographic_grey": replace(INSTANTMESH, name="test_orthographic_grey", elevations=(0, -89.9, 0, 0, 89.9, 0),
                                  azimuths=(-90, 0, 180, 90, 0, 0), distance=2.0, fov_y_deg=None, ortho_extent=1.0,
                                  view_res=256, background=(127 / 255,) * 3, grid=(1, 6), input_distance=2.0,
-                                 input_fov_y_deg=None, azimuth_absolute=True, mesh_to_project=_IDENTITY,
+                                 input_fov_y_deg=None, mesh_to_project=_IDENTITY,
                                  foreground_ratio=1.0),
 }
 
