@@ -177,3 +177,19 @@ def test_the_mesh_backbone_reads_a_normal_grid(tmp_path):
     assert float(torch.rad2deg(torch.acos(cos)).mean()) < 1.0
     with pytest.raises(InputError, match="needs backbone.views"):
         mesh_backbone({**cfg, "views": None}, StageContext(progress=False))
+
+
+def test_the_report_shows_normals_after_a_geometry_stage():
+    from fancy123.report import LABEL_H, ROWS, make_report
+    from fancy123.state import StageRecord
+
+    mesh = _sphere()
+    state = _state(mesh, _views(_sphere(radius=0.5), res=64))
+    res = 64
+    with_geometry = make_report(state, [StageRecord("backbone", 0.1, mesh), StageRecord("geometry", 0.1, mesh)], res=res)
+    without = make_report(state, [StageRecord("backbone", 0.1, mesh)], res=res)
+    assert with_geometry.height == LABEL_H + (len(ROWS) + 1) * res
+    assert without.height == LABEL_H + len(ROWS) * res
+    # the input column's extra tile is the target normal map: coloured, not blank
+    tile = np.asarray(with_geometry)[LABEL_H + len(ROWS) * res:, :res]
+    assert (np.abs(tile.astype(int) - 255).sum(-1) > 30).mean() > 0.1

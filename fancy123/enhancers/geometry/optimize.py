@@ -27,7 +27,6 @@ import torch
 import torch.nn.functional as F
 
 from ...geometry import laplacian_energy, uniform_laplacian
-from ...render.shading import _renderer
 from ...state import Mesh, Views
 from .config import GeometryConfig
 from .remesh import mesh_quality, remesh, target_edge_length, transfer_attributes
@@ -145,7 +144,10 @@ def refine_geometry(mesh: Mesh, views: Views, cfg: GeometryConfig, renderer=None
     from tqdm import tqdm
 
     t0 = time.perf_counter()
-    r = _renderer(renderer)
+    if renderer is None:
+        from ...render.torch_backend import default_renderer
+        renderer = default_renderer()
+    r = renderer
     dev = mesh.device
     res = min(cfg.opt_res, int(views.images.shape[1]))
     cams = views.cameras.to(dev).with_resolution(res)
