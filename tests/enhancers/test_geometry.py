@@ -193,3 +193,14 @@ def test_the_report_shows_normals_after_a_geometry_stage():
     # the input column's extra tile is the target normal map: coloured, not blank
     tile = np.asarray(with_geometry)[LABEL_H + len(ROWS) * res:, :res]
     assert (np.abs(tile.astype(int) - 255).sum(-1) > 30).mean() > 0.1
+
+
+def test_repeated_calls_give_the_same_mesh():
+    """The same input gives the same output, call after call in one process (each round holds its
+    own Cholesky factor; with largesteps' id-keyed solver cache a 50k-face mesh's second call
+    differed from its first at 1e-8 after five steps; this small mesh did not show it)."""
+    views = _views(_mesh(trimesh.creation.capsule(height=0.5, radius=0.4, count=[16, 16])), res=48)
+    cfg = GeometryConfig(rounds=2, steps=3, opt_res=48, w_laplacian=100.0)
+    first, second = (refine_geometry(_sphere(sub=2), views, cfg) for _ in range(2))
+    assert first.losses == second.losses
+    assert torch.equal(first.mesh.vertices, second.mesh.vertices) and torch.equal(first.mesh.faces, second.mesh.faces)

@@ -10,9 +10,10 @@ the reference code. The foreground is where the map has a normal (alpha > 0.5) a
 covers the pixel; the coverage term moves the outline.
 
 ``optimizer="largesteps"``: the variables are ``u = (I + lambda L) v`` (largesteps'
-``to_differential``) and positions come back through its cached Cholesky solve
-(``from_differential``), stepped by its ``AdamUniform``: one step moves a smooth field of
-vertices, so a 50k-face mesh follows the normals in tens of steps without crumpling.
+``to_differential``) and positions come back through its differentiable Cholesky solve
+(``largesteps.solvers``, what ``from_differential`` calls), stepped by its ``AdamUniform``: one
+step moves a smooth field of vertices, so a 50k-face mesh follows the normals in tens of steps
+without crumpling.
 """
 from __future__ import annotations
 
@@ -103,20 +104,23 @@ class _Round:
         if cfg.optimizer == "largesteps":
             from largesteps.optimize import AdamUniform
             from largesteps.parameterize import to_differential
+            from largesteps.solvers import CholeskySolver
 
             self.matrix = _system_matrix(faces, vertices.shape[0], cfg.smoothness)
+            # held here rather than in largesteps' solver cache, which is keyed by id(matrix)
+            self.solver = CholeskySolver(self.matrix)
             self.var = to_differential(self.matrix, vertices.detach()).requires_grad_(True)
             self.opt = AdamUniform([self.var], lr=lr)
         else:
-            self.matrix = None
+            self.matrix = self.solver = None
             self.var = vertices.detach().clone().requires_grad_(True)
             self.opt = torch.optim.Adam([self.var], lr=lr)
 
     def positions(self) -> torch.Tensor:
-        if self.matrix is None:
+        if self.solver is None:
             return self.var
-        from largesteps.parameterize import from_differential
-        return from_differential(self.matrix, self.var, "Cholesky")
+        from largesteps.solvers import solve
+        return solve(self.solver, self.var)  # largesteps' from_differential, without its cache
 
 
 def loss_terms(renderer, vertices: torch.Tensor, faces: torch.Tensor, lap, cameras, t_normals: torch.Tensor,
