@@ -9,7 +9,19 @@ from ..config import param
 
 
 @dataclass
-class MeshBackboneConfig:
+class InputPictureSettings:
+    """How a backbone that reads files prepares the input picture (each follows the top-level
+    setting of the same name); ``mesh`` and every backbone plugin's settings extend it."""
+
+    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
+    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
+                                                 choices=["rembg"], follows="${input_background_removal}")
+    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
+                                               follows="${input_background_model}")
+
+
+@dataclass
+class MeshBackboneConfig(InputPictureSettings):
     """A mesh and MV images produced elsewhere, read as that tool writes them (``backbone=mesh``)."""
 
     mesh: str = param("", "path of the mesh (OBJ/GLB/PLY)", required=True)
@@ -22,11 +34,6 @@ class MeshBackboneConfig:
                                      "project: already Y up with the input view on +Z",
                        choices=["convention", "project"])
     input: str | None = param(None, "the input picture the mesh was made from", follows="${input}")
-    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
-                                                 choices=["rembg"], follows="${input_background_removal}")
-    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
-                                               follows="${input_background_model}")
 
 
 @dataclass

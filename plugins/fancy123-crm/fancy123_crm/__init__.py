@@ -15,13 +15,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import fancy123
+from fancy123.backbones.config import InputPictureSettings
 from fancy123.config import param
 
 from .convention import CRM
 
 
 @dataclass
-class CRMConfig:
+class CRMConfig(InputPictureSettings):
     """CRM's outputs, imported (``backbone.outputs``) or generated (``backbone.run=true``)."""
 
     outputs: str | None = param(None, "the folder CRM's run.py wrote into (its --outdir), or the parent of one "
@@ -37,11 +38,6 @@ class CRMConfig:
     convention: str = param("crm", "the convention of CRM's files (fixed)", choices=["crm"])
     input: str | None = param(None, "the input picture (RGBA); null = the sample's preprocessed_image.png (alpha "
                                     "from its grey background)", follows="${input}")
-    input_res: int = param(512, "side of the input image (pixels)", ge=16, follows="${input_res}")
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
-                                                 choices=["rembg"], follows="${input_background_removal}")
-    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
-                                               follows="${input_background_model}")
 
 
 def crm(cfg, ctx):

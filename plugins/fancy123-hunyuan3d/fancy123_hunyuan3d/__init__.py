@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import fancy123
+from fancy123.backbones.config import InputPictureSettings
 from fancy123.config import param
 
 from .convention import HUNYUAN3D
@@ -25,7 +26,7 @@ MESH_NAMES = ("texture.glb", "textured_mesh.glb", "mesh.glb", "white_mesh.glb")
 
 
 @dataclass
-class Hunyuan3DConfig:
+class Hunyuan3DConfig(InputPictureSettings):
     """Hunyuan3D-2's outputs, imported (``backbone.outputs``) or generated (``backbone.run=true``)."""
 
     outputs: str | None = param(None, "folder holding one folder per sample; run mode writes <sample>/ there")
@@ -50,11 +51,6 @@ class Hunyuan3DConfig:
     convention: str = param("hunyuan3d", "the convention of Hunyuan3D-2's files (fixed)", choices=["hunyuan3d"])
     input: str | None = param(None, "the input picture (RGBA); null = the sample folder's input.png (run mode "
                                     "saves it)", follows="${input}")
-    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
-                                                 choices=["rembg"], follows="${input_background_removal}")
-    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
-                                               follows="${input_background_model}")
 
 
 def provides(cfg) -> set[str]:

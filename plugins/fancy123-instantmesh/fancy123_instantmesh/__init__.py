@@ -15,13 +15,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import fancy123
+from fancy123.backbones.config import InputPictureSettings
 from fancy123.config import param
 
 from .convention import INSTANTMESH_FANCY123
 
 
 @dataclass
-class InstantMeshConfig:
+class InstantMeshConfig(InputPictureSettings):
     """InstantMesh's outputs, imported (``backbone.outputs``) or generated (``backbone.run=true``)."""
 
     outputs: str | None = param(None, "the folder holding images/ and meshes/ (run.py's <output_path>/<config "
@@ -41,11 +42,6 @@ class InstantMeshConfig:
                                            "imports as instantmesh_fancy123)", choices=["instantmesh"])
     input: str | None = param(None, "the input picture (RGBA); null = the paper layout's <sample>_input.png",
                               follows="${input}")
-    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
-                                                 choices=["rembg"], follows="${input_background_removal}")
-    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
-                                               follows="${input_background_model}")
 
 
 def provides(cfg) -> set[str]:

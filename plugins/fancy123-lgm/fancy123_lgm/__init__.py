@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import fancy123
+from fancy123.backbones.config import InputPictureSettings
 from fancy123.config import param
 
 from .convention import LGM
@@ -25,7 +26,7 @@ VIEWS_DIR_SUFFIX = "_views"  # <workspace>/<sample>_views/ holds the views file
 
 
 @dataclass
-class LGMConfig:
+class LGMConfig(InputPictureSettings):
     """LGM's outputs, imported (``backbone.outputs``) or generated (``backbone.run=true``)."""
 
     outputs: str | None = param(None, "LGM's workspace folder (<name>.ply, convert.py's <name>.glb); run mode "
@@ -42,11 +43,6 @@ class LGMConfig:
                             choices=["big", "small", "tiny", "lrm"])
     convention: str = param("lgm", "the convention of LGM's files (fixed)", choices=["lgm"])
     input: str | None = param(None, "the input picture (RGBA) the sample was made from", follows="${input}")
-    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
-                                                 choices=["rembg"], follows="${input_background_removal}")
-    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
-                                               follows="${input_background_model}")
 
 
 def views_folder(cfg) -> Path | None:

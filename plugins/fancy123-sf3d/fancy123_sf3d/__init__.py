@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import fancy123
+from fancy123.backbones.config import InputPictureSettings
 from fancy123.config import param
 
 from .convention import SF3D
@@ -23,7 +24,7 @@ VIEWS_FILE = "fancy123_views.png"
 
 
 @dataclass
-class SF3DConfig:
+class SF3DConfig(InputPictureSettings):
     """SF3D's outputs, imported (``backbone.outputs``) or generated (``backbone.run=true``)."""
 
     outputs: str | None = param(None, "the folder SF3D wrote (its --output-dir); run mode writes there too")
@@ -40,11 +41,6 @@ class SF3DConfig:
     remesh: str = param("none", "run mode: remeshing (run.py --remesh_option)", choices=["none", "triangle", "quad"])
     convention: str = param("sf3d", "the convention of SF3D's files (fixed)", choices=["sf3d"])
     input: str | None = param(None, "the input picture (RGBA); null = the sample's input.png", follows="${input}")
-    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
-                                                 choices=["rembg"], follows="${input_background_removal}")
-    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
-                                               follows="${input_background_model}")
 
 
 def provides(cfg) -> set[str]:

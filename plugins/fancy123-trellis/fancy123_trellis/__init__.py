@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import fancy123
+from fancy123.backbones.config import InputPictureSettings
 from fancy123.config import param
 
 from .convention import TRELLIS
@@ -23,7 +24,7 @@ VIEWS_FILE = "fancy123_views.png"
 
 
 @dataclass
-class TrellisConfig:
+class TrellisConfig(InputPictureSettings):
     """TRELLIS's outputs, imported (``backbone.outputs``) or generated (``backbone.run=true``)."""
 
     outputs: str | None = param(None, "folder of TRELLIS outputs: <sample>/sample.glb or <sample>.glb; run mode "
@@ -44,11 +45,6 @@ class TrellisConfig:
     convention: str = param("trellis", "the convention of TRELLIS's files (fixed)", choices=["trellis"])
     input: str | None = param(None, "the input picture (RGBA); null = the sample folder's input.png (run mode "
                                     "saves it)", follows="${input}")
-    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
-                                                 choices=["rembg"], follows="${input_background_removal}")
-    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
-                                               follows="${input_background_model}")
 
 
 def provides(cfg) -> set[str]:

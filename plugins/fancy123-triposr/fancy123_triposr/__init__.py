@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import fancy123
+from fancy123.backbones.config import InputPictureSettings
 from fancy123.config import param
 
 from .convention import TRIPOSR
@@ -22,7 +23,7 @@ VIEWS_FILE = "fancy123_views.png"
 
 
 @dataclass
-class TripoSRConfig:
+class TripoSRConfig(InputPictureSettings):
     """TripoSR's outputs, imported (``backbone.outputs``) or generated (``backbone.run=true``)."""
 
     outputs: str | None = param(None, "the folder TripoSR wrote (its --output-dir); run mode writes there too")
@@ -42,11 +43,6 @@ class TripoSRConfig:
     convention: str = param("triposr", "the convention of TripoSR's files (fixed)", choices=["triposr"])
     input: str | None = param(None, "the input picture (RGBA); null = the sample's input.png (alpha from its grey "
                                     "background)", follows="${input}")
-    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
-                                                 choices=["rembg"], follows="${input_background_removal}")
-    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
-                                               follows="${input_background_model}")
 
 
 def provides(cfg) -> set[str]:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import fancy123
+from fancy123.backbones.config import InputPictureSettings
 from fancy123.config import param
 
 from .convention import UNIQUE3D
@@ -26,7 +27,7 @@ REFUSES = {"geometry": "Unique3D already refines its geometry from its own MV no
 
 
 @dataclass
-class Unique3DConfig:
+class Unique3DConfig(InputPictureSettings):
     """Unique3D's outputs, imported (``backbone.outputs``) or generated (``backbone.run=true``)."""
 
     outputs: str | None = param(None, "the folder of sample folders, each holding one Unique3D GLB; run mode "
@@ -43,11 +44,6 @@ class Unique3DConfig:
     convention: str = param("unique3d", "the convention of Unique3D's files (fixed)", choices=["unique3d"])
     input: str | None = param(None, "the input picture (RGBA); null = the sample's input.png (saved by the run mode)",
                               follows="${input}")
-    input_res: int = param(512, "side of the recentred input image (pixels)", ge=16, follows="${input_res}")
-    input_background_removal: str | None = param(None, "null (the picture must be RGBA) or rembg",
-                                                 choices=["rembg"], follows="${input_background_removal}")
-    input_background_model: str | None = param(None, "the background-removal model file; null = rembg's cache",
-                                               follows="${input_background_model}")
 
 
 def sample_folder(cfg) -> Path | None:
