@@ -113,9 +113,56 @@ def test_zero_iterations_is_direct_unprojection(warped_state):
     ctx = StageContext(progress=False)
     direct = unproject_enhancer(_copy(warped_state), None, ctx)
     # the same foreground threshold as the unproject enhancer (245/255; the config rounds it to 0.96)
-    cfg = OmegaConf.create({"iterations": 0, "alpha_threshold": 245 / 255})
+    cfg = OmegaConf.create({"iterations": 0, "alpha_threshold": 245 / 255, "w_prior": 0.0})
     out = appearance_enhancer(_copy(warped_state), cfg, ctx)
     torch.testing.assert_close(out.mesh.vertex_colors, direct.mesh.vertex_colors, atol=1e-5, rtol=0)
+
+
+def test_prior_is_one_more_observation_of_each_seen_vertex(warped_state):
+    """``w_prior``: where views colour a vertex, the backbone's colour joins their weighted mean
+    with weight ``w_prior``; unseen vertices keep it whatever the weight."""
+    from fancy123.enhancers.appearance.samples import plan_settings
+    from fancy123.unprojection import UnprojectionPlan
+
+    ctx = StageContext(progress=False)
+    base = warped_state.mesh.vertex_colors
+    cfg = {"iterations": 0, "alpha_threshold": 245 / 255}
+    views_only = appearance_enhancer(_copy(warped_state), {**cfg, "w_prior": 0.0}, ctx).mesh.vertex_colors
+    prior = appearance_enhancer(_copy(warped_state), {**cfg, "w_prior": 0.5}, ctx).mesh.vertex_colors
+    plan = UnprojectionPlan.build(warped_state.mesh, warped_state.views.cameras,
+                                  **{**plan_settings(AppearanceConfig(alpha_threshold=245 / 255), 3), "mode": "overwrite"})
+    wsum = plan.view_weights(warped_state.views.images).sum(0)
+    seen = wsum > 0
+    assert 0.2 < float(seen.float().mean()) < 1.0  # both kinds of vertex occur
+    expect = (wsum[:, None] * views_only + 0.5 * base) / (wsum + 0.5)[:, None]
+    torch.testing.assert_close(prior[seen], expect[seen], atol=1e-5, rtol=0)
+    torch.testing.assert_close(prior[~seen], base[~seen])
+    # the prior pulls the views' colours toward the backbone's, more where fewer or more grazing views see
+    d_views, d_prior = (views_only - base)[seen].norm(dim=-1), (prior - base)[seen].norm(dim=-1)
+    assert bool((d_prior <= d_views + 1e-6).all()) and float(d_prior.mean()) < 0.9 * float(d_views.mean())
+
+
+def test_prior_beats_views_alone_on_a_distorted_shape(example_object):
+    """Why ``w_prior`` is on: on a shape the backbone got wrong, the views paint colours where the
+    wrong surface lies, each view differently, while the backbone's colours sit on that surface.
+    On the lion at the backbone's realistic defaults (fewer faces, smaller views), the default
+    prior's colours are nearer to the scan's own at the 24 evaluation views than the views'
+    alone (PSNR of the renders; measured 16.52 -> 16.55 dB. The lion gains least of the objects
+    measured: +0.24 dB on the mean of the 12 development objects, docs/appearance.md)."""
+    from fancy123.eval.protocol import protocol_cameras, render_views
+    from fancy123.metrics.image import psnr
+
+    cfg = SimulatedBackboneConfig(object=str(example_object), remesh_faces=12000, input_res=64, view_res=160)
+    out = simulated_backbone(cfg, StageContext(progress=False))
+    state, gt = out.state, out.ground_truth
+    cams = protocol_cameras(state.convention, 96, (0.0, 15.0, 30.0), 8)
+    truth = render_views(gt, cams)[..., :3]
+    fast = {"opt_res": 80, "iterations": 40}
+    score = {}
+    for w in (0.0, AppearanceConfig().w_prior):
+        mesh = appearance_enhancer(_copy(state), {**fast, "w_prior": w}, StageContext(progress=False)).mesh
+        score[w] = float(psnr(render_views(mesh, cams)[..., :3], truth))
+    assert score[AppearanceConfig().w_prior] > score[0.0] + 0.01, score
 
 
 # Two layouts unlike InstantMesh's (the real ones live in the backbone plugins, which core tests

@@ -13,7 +13,7 @@ from .config import AppearanceConfig
 
 _LAZY = {"appearance_enhancer": ".enhancer", "enhance_appearance": ".enhancer", "optimize_fields": ".enhancer",
          "AppearanceResult": ".enhancer", "dense_field": ".enhancer", "warp": ".enhancer",
-         "smoothness": ".enhancer", "grid_size": ".enhancer"}
+         "smoothness": ".enhancer", "grid_size": ".enhancer", "with_prior": ".enhancer"}
 
 __all__ = ["AppearanceConfig", *_LAZY]
 

@@ -34,6 +34,13 @@ class AppearanceConfig(UnprojectionSettings):
     # "The normal anchor"); it helped only when the normal maps carried exactly their view's warp.
     w_normal: float = param(0.0, "weight of MSE(warped MV normal maps, mesh normals), anchoring the "
                                  "views to the geometry; no effect when the views have no normals", ge=0)
+    # Not in the paper: the backbone's own colours as one more, low-weight observation of each
+    # vertex. They lie on the backbone's own surface, while the views land on it wherever its
+    # shape is off. Of 0 (the paper), 0.5, 1 and 2, 0.5 had the best LPIPS and most of the PSNR
+    # and SSIM gain on the development objects (docs/appearance.md, "The backbone's colours").
+    w_prior: float = param(0.5, "the backbone's colour enters each vertex some view colours with this "
+                                "unprojection weight (a frontal view weighs 1; 0: the views alone, as the "
+                                "paper)", ge=0)
     band_px: int = param(16, "alpha term evaluated this close to a silhouette (full-res px)", ge=0)
     cpu_threads: int = param(1, "torch threads for the loop on CPU (small ops: 1 is faster than 2; "
                                 "0 = as is)", ge=0)

@@ -24,7 +24,7 @@ from .optimize import AppearanceResult, optimize_fields, settings
 from .samples import plan_settings
 
 __all__ = ["AppearanceConfig", "AppearanceResult", "appearance_enhancer", "dense_field", "enhance_appearance",
-           "grid_size", "optimize_fields", "smoothness", "warp"]
+           "grid_size", "optimize_fields", "smoothness", "warp", "with_prior"]
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +35,9 @@ def enhance_appearance(mesh: Mesh, views: Views, cfg: AppearanceConfig | None = 
     """Optimise the fields (:func:`optimize_fields`), then unproject the full-resolution warped
     images onto ``mesh``. With ``keep_unseen``, vertices no view colours get ``base_colors``
     ((V, 3); default: the mesh's own colours).
+
+    With ``w_prior``, ``base_colors`` are also one more observation of every vertex a view
+    colours (:func:`with_prior`).
 
     Returns (the mesh with new vertex colours, the optimisation result, ``mv_disagreement`` of
     the warped views). ``cfg`` None means the defaults (a mapping of settings is checked too)."""
@@ -50,9 +53,29 @@ def enhance_appearance(mesh: Mesh, views: Views, cfg: AppearanceConfig | None = 
     with torch.no_grad():
         plan = UnprojectionPlan.build(mesh, views.cameras, renderer,
                                       **{**plan_settings(cfg, cfg.erode_px), "mode": "overwrite" if keep else "blend"})
-        colors = plan.colors(result.warped, base if keep else None).clamp(0, 1)
+        colors = plan.colors(result.warped, base if keep else None)
+        if base is not None and float(cfg.w_prior) > 0:
+            colors = with_prior(colors, plan.view_weights(result.warped).sum(0), base.to(colors), float(cfg.w_prior))
+        colors = colors.clamp(0, 1)
         disagreement = plan.disagreement(result.warped)
     return mesh.with_(vertex_colors=colors), result, disagreement
+
+
+def with_prior(colors: torch.Tensor, view_weight: torch.Tensor, prior: torch.Tensor, weight: float) -> torch.Tensor:
+    """The weighted mean of the views and one more observation, the backbone's colour.
+
+    ``colors`` (V, 3) are the views' weighted mean (unprojection weights summing to
+    ``view_weight`` (V,) per vertex); where some view colours a vertex the result is
+    ``(view_weight * colors + weight * prior) / (view_weight + weight)``, elsewhere ``colors``
+    as they are (kept or propagated by the unprojection). ``prior`` (V, 3). Returns (V, 3).
+
+    Why: the views land on the backbone's surface wherever its shape is off, and land
+    differently from each view; the backbone's colours lie on that surface already, blurred.
+    With few views (2-3 per vertex) or grazing ones, one such observation at the weight of half
+    a frontal view is worth as much as a view (``docs/appearance.md``)."""
+    seen = view_weight > 0
+    mixed = (view_weight[:, None] * colors + weight * prior) / (view_weight + weight)[:, None]
+    return torch.where(seen[:, None], mixed, colors)
 
 
 def _save_views(images: torch.Tensor, convention: str, path) -> None:
