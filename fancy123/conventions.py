@@ -11,6 +11,8 @@ same hook (``fancy123.builtins.conventions``). Look one up with :func:`get_conve
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +42,8 @@ class Convention:
         foreground_ratio: how much of the input image the object fills after recentring.
         input_aligned: False when the backbone's output is not posed like the input picture
             (TRELLIS): the camera search then searches azimuth, elevation and field of view.
+        object_radius: bounding radius of an object in the backbone's frame as its views frame it
+            (the simulated backbone scales its ground truth to it; :func:`framed_radius`).
     """
 
     name: str
@@ -58,6 +62,7 @@ class Convention:
     mesh_to_project: tuple[tuple[float, float, float], ...] = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
     foreground_ratio: float = 0.85
     input_aligned: bool = True
+    object_radius: float = 1.0
     notes: str = field(default="", compare=False)
 
     @property
@@ -83,6 +88,14 @@ class Convention:
 
     def mesh_matrix(self) -> np.ndarray:
         return np.asarray(self.mesh_to_project, dtype=np.float64)
+
+
+def framed_radius(distance: float, fov_y_deg: float, fill: float) -> float:
+    """Radius of a sphere at the origin whose outline spans ``fill`` of the height of a
+    perspective view from ``distance`` with vertical field of view ``fov_y_deg``: the bounding
+    radius of an object framed as a backbone's recentred input (``fill`` = ``foreground_ratio``)."""
+    half = math.atan(fill * math.tan(math.radians(fov_y_deg) / 2))  # the outline's half-angle
+    return distance * math.sin(half)
 
 
 def get_convention(name: str) -> Convention:

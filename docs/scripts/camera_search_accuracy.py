@@ -42,10 +42,10 @@ import torch
 from fancy123.backbones import defects, simulated
 from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
-from fancy123.conventions import Convention, convention_names, get_convention
+from fancy123.conventions import Convention, convention_names, framed_radius, get_convention
 from fancy123.enhancers.camera_search.config import CameraSearchConfig
-from fancy123.enhancers.camera_search.mv_fit import fit_to_views
-from fancy123.enhancers.camera_search.search import WHITE, make_cameras, search_camera, search_metric, target_images
+from fancy123.enhancers.camera_search.search import (WHITE, make_cameras, search_camera, search_metric, search_proxy,
+                                                     target_images)
 from fancy123.eval.protocol import camera_azimuth, camera_elevation
 from fancy123.render import default_renderer, render_rgba
 from fancy123.testing import registered_conventions
@@ -54,7 +54,8 @@ from fancy123.testing import registered_conventions
 # radius 1.5, FOV-y 49.1, white), used when no installed backbone plugin registers "lgm"
 LGM = Convention(name="lgm", elevations=(0, 0, 0, 0), azimuths=(0, 90, 180, 270), distance=1.5, fov_y_deg=49.1,
                  ortho_extent=None, view_res=256, background=(1.0, 1.0, 1.0), grid=(1, 4), input_distance=1.5,
-                 input_fov_y_deg=49.1, elevation_absolute=True, azimuth_absolute=True)
+                 input_fov_y_deg=49.1, elevation_absolute=True, azimuth_absolute=True, foreground_ratio=0.8,
+                 object_radius=framed_radius(1.5, 49.1, 0.8))
 TOLERANCE = 3.0  # degrees: the azimuth target's tolerance, also the reference of the equivalence check
 
 
@@ -163,11 +164,10 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
             # the MV fit does not depend on the metric: once per backbone run, then each metric's
             # search on the fitted copy (what search_camera does inside, without repeating the fit)
             base = CameraSearchConfig(**extra)
-            fit = fit_to_views(res.state.mesh, res.state.views, base.mv_fit_steps, base.mv_fit_lr, base.mv_fit_res,
-                               base.mv_fit_laplacian, ctx.renderer)
+            fit = search_proxy(res.state.mesh, res.state.views, base, ctx.renderer)
             for m in args.metrics.split(","):
                 cfg = CameraSearchConfig(metric=search_metric(m, fitted=base.mv_fit_steps > 0),
-                                         **{**extra, "mv_fit_steps": 0})
+                                         **{**extra, "mv_fit_steps": 0, "mv_colors": False})
                 t = time.time()
                 est = search_camera(fit.mesh, res.state.input_image, conv, cfg, ctx.renderer)
                 row = {"object": name, "convention": conv.name, "true": round(true_el, 2), "metric": m,
@@ -175,7 +175,8 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
                        "found": round(est.elevation, 2), "true_az": round(true_az, 2), "az": round(est.azimuth, 2),
                        "conf": round(est.confidence, 3), "iou": round(est.iou, 3),
                        "s": round(time.time() - t + fit.seconds, 2), "fit_s": round(fit.seconds, 2),
-                       "mv_fit_steps": base.mv_fit_steps,
+                       "mv_fit_steps": base.mv_fit_steps, "mv_fit_calibration": base.mv_fit_calibration,
+                       "mv_colors": base.mv_colors,
                        "faces": res.state.mesh.num_faces, "runner_up": est.runner_up, "notes": est.notes}
                 if conv.azimuth_absolute:
                     row["az_err"] = round(angle_error(est.azimuth, true_az), 2)

@@ -26,8 +26,9 @@ for conventions with relative azimuth (InstantMesh) the GT is rotated about Y so
 camera sits at azimuth 0 (and, for conventions with relative elevation, tilted so it sits at
 elevation 0); with absolute angles (LGM, CRM, Unique3D) the GT frame is kept, so the input
 camera stays at ``input_azimuth`` and there is an azimuth to find. The squeeze of ``distort``
-is always across the input view (applied in the input-relative frame). The returned ground
-truth is in the backbone's frame too. ``state.input_camera`` is None (a real backbone does not
+is always across the input view (applied in the input-relative frame). Objects are scaled to
+the convention's ``object_radius`` (1 for InstantMesh; LGM frames them smaller), every defect
+staying relative to the object's size. The returned ground truth is in the backbone's frame too. ``state.input_camera`` is None (a real backbone does not
 know the input elevation). The truth behind every defect (the input camera, the warp fields,
 the clean views and normals, the mesh before its shape defects) is in ``eval_info``, which
 only evaluation reads.
@@ -73,6 +74,17 @@ def rotation_about_y(degrees: float) -> torch.Tensor:
     return torch.tensor([[c, 0, s], [0, 1, 0], [-s, 0, c]], dtype=torch.float64).float()
 
 
+def unit_frame(conv: Convention) -> Convention:
+    """The convention with its cameras moved (orthographic: its view widened) by
+    ``1 / object_radius``: they see a unit-radius object as the backbone's see one of
+    ``object_radius``. Radius 1: ``conv`` itself."""
+    r = float(conv.object_radius)
+    if r == 1.0:
+        return conv
+    return dataclasses.replace(conv, distance=conv.distance / r, input_distance=conv.input_distance / r,
+                               ortho_extent=None if conv.ortho_extent is None else conv.ortho_extent / r)
+
+
 def input_frame_rotation(conv: Convention, elevation: float, azimuth: float) -> torch.Tensor:
     """(3, 3) rotation taking the GT frame to the backbone's frame.
 
@@ -105,9 +117,13 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
     gt = gt.with_(vertices=gt.vertices @ rot.T)
     in_elev = cfg.input_elevation if conv.elevation_absolute else 0.0
     in_azim = float(cfg.input_azimuth) if keeps_azimuth(conv) else 0.0
-    input_camera = conv.input_cameras(elevation=in_elev, azimuth=in_azim, res=cfg.input_res)
+    # everything is simulated on the unit-radius GT, seen by cameras 1/object_radius as far, which
+    # sees the same pictures as the backbone's cameras see an object of its own size; the shapes
+    # are scaled to the backbone's frame at the end (the defects' sizes stay relative to the object)
+    unit = unit_frame(conv)
+    input_camera = unit.input_cameras(elevation=in_elev, azimuth=in_azim, res=cfg.input_res)
     view_res = cfg.view_res or conv.view_res
-    mv_cameras = conv.mv_cameras(view_res)
+    mv_cameras = unit.mv_cameras(view_res)
     timings["load"] = time.perf_counter() - t0
 
     t = time.perf_counter()
@@ -129,6 +145,11 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
     shaped = defects.smooth_geometry(verts_t, faces_t, cfg.geometry_smooth)
     shaped = defects.flatten_depth(shaped, cfg.flatten, input_camera.centers[0])
     shaped = _distort_across_input(shaped, cfg.distort, rng["distort"], in_azim)
+    if conv.object_radius != 1.0:  # to the backbone's frame (radius 1: bit-identical path)
+        r = float(conv.object_radius)
+        shaped, verts_t, gt = shaped * r, verts_t * r, gt.with_(vertices=gt.vertices * r)
+        input_camera = conv.input_cameras(elevation=in_elev, azimuth=in_azim, res=cfg.input_res)
+        mv_cameras = conv.mv_cameras(view_res)
     mesh = Mesh(shaped.float().contiguous(), faces_t, colors)
     timings["mesh_defects"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0

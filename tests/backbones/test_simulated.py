@@ -281,6 +281,31 @@ def test_relative_elevation_tilts_the_input_to_zero():
     assert up[1] > 0.9  # no roll
 
 
+def test_object_radius_sets_the_size_in_the_backbones_frame(clean_small):
+    """A convention framing objects at radius 0.5 (as LGM's views do) gets the same shape at half
+    the size (the defects stay relative to the object), and its pictures are that half-size
+    ground truth seen by its own cameras."""
+    from fancy123.conventions import framed_radius
+    from fancy123.testing import registered_conventions
+
+    conv = dataclasses.replace(get_convention("instantmesh"), name="half_frame", object_radius=0.5)
+    with registered_conventions(conv):
+        half = run(convention="half_frame", **NONE)
+    assert float(half.ground_truth.vertices.norm(dim=-1).max()) == pytest.approx(0.5, rel=1e-5)
+    torch.testing.assert_close(half.state.mesh.vertices, clean_small.state.mesh.vertices * 0.5, atol=1e-6, rtol=0)
+    assert torch.allclose(half.state.views.cameras.centers.norm(dim=-1), torch.tensor(4.0))  # the real cameras
+    assert torch.allclose(half.eval_info["input_camera"].centers.norm(dim=-1), torch.tensor(4.0))
+    seen = render_rgba(half.ground_truth, half.state.views.cameras)[..., 3]
+    assert silhouette_iou(seen, half.eval_info["mv_clean_images"][..., 3]) > 0.99
+    seen_input = render_rgba(half.ground_truth, half.eval_info["input_camera"])[0, ..., 3]
+    assert silhouette_iou(seen_input, half.state.input_image[..., 3]) > 0.99
+    # half the size: about a quarter of the coverage of the unit-radius frame
+    ratio = float(half.state.views.images[..., 3].mean() / clean_small.state.views.images[..., 3].mean())
+    assert 0.2 < ratio < 0.3
+    # a sphere of framed_radius spans the stated part of the view height
+    assert framed_radius(4.0, 30.0, 1.0) == pytest.approx(4.0 * np.sin(np.radians(15.0)))
+
+
 def test_bad_parameters_are_one_line_errors(tmp_path):
     with pytest.raises(InputError, match="not a folder"):
         run(object=str(tmp_path / "missing"))

@@ -96,7 +96,7 @@ def test_mv_fit_undoes_shape_error_for_the_search(distorted, weights_dir):
     # the search on the fitted copy finds the elevation; the state's mesh is left as it was
     s = _copy(state)
     before = s.mesh.vertices.clone()
-    with_fit = camera_search_enhancer(s, CameraSearchConfig(metric="lpips_alex"), StageContext(progress=False))
+    with_fit = camera_search_enhancer(s, CameraSearchConfig(), StageContext(progress=False))  # the defaults
     assert torch.equal(with_fit.mesh.vertices, before)
     assert with_fit.artifacts["camera_estimate"].mv_fit is not None
     assert abs(with_fit.artifacts["input_elevation_found"] - 40.0) <= 2.0
@@ -155,3 +155,59 @@ def test_auto_metric_is_lpips_with_its_weights_and_mse_without(tmp_path, monkeyp
     (tmp_path / "lpips_alex.pth").write_bytes(b"")  # only its presence is checked here
     assert search_metric("auto") == "lpips_alex"
     assert search_metric("auto", fitted=True) == "mse"  # a mesh fitted to the MV silhouettes
+
+
+def test_mv_colors_paint_the_search_copy_with_the_views(distorted):
+    """The MV images unprojected onto the fitted copy are closer to the input picture at the true
+    camera than the backbone's blurred vertex colours; the shape is the fit's either way."""
+    from fancy123.enhancers.camera_search.search import ViewScorer, search_proxy
+
+    state = distorted.state
+    conv = get_convention("instantmesh")
+    plain = search_proxy(state.mesh, state.views, CameraSearchConfig(mv_fit_steps=20, mv_colors=False))
+    painted = search_proxy(state.mesh, state.views, CameraSearchConfig(mv_fit_steps=20, mv_colors=True))
+    assert torch.equal(plain.mesh.vertices, painted.mesh.vertices)
+    assert not torch.equal(plain.mesh.vertex_colors, painted.mesh.vertex_colors)
+    assert torch.equal(state.mesh.vertex_colors, distorted.state.mesh.vertex_colors)  # the state's mesh untouched
+    errors = []
+    for proxy in (plain, painted):
+        scorer = ViewScorer(proxy.mesh, state.input_image, conv, CameraSearchConfig(metric="mse", res=128))
+        r = scorer.render(distorted.eval_info["input_camera"].with_resolution(scorer.res))
+        both = (r[..., 3] > 0.5) & (scorer.target_alpha > 0.5)
+        errors.append(float((r[..., :3] - scorer.target_rgb).square().sum(-1)[both].mean()))
+    assert errors[1] < 0.9 * errors[0], errors
+
+
+def test_filled_alpha_fills_holes_and_keeps_the_outline_coverage():
+    """An antialiased ring: its enclosed hole becomes opaque, the outer edge keeps its partial
+    coverage (rounding it up would widen the silhouette, and the MV fit would inflate the mesh)."""
+    from fancy123.enhancers.camera_search.mv_fit import filled_alpha
+
+    n = 256
+    yy, xx = torch.meshgrid(torch.arange(n) + 0.5, torch.arange(n) + 0.5, indexing="ij")
+    r = ((xx - n / 2) ** 2 + (yy - n / 2) ** 2).sqrt()
+    ring = ((r < 90.3) & (r > 30.0)).float()[None]  # a hole of radius 30 inside a disc of 90.3
+    disc = (r < 90.3).float()[None]
+    out = filled_alpha(ring, 64)
+    expected = torch.nn.functional.interpolate(disc[:, None], size=(64, 64), mode="area")[:, 0]
+    torch.testing.assert_close(out, expected, atol=1e-6, rtol=0)  # the hole filled, the edge as it was
+    assert ((out > 0) & (out < 1)).any()  # the edge is still partial
+
+
+def test_mv_fit_calibration_leaves_a_mesh_that_explains_its_views(elevated):
+    """Views rendered from the mesh itself: the fit should leave the mesh where it is. The
+    clustered stand-in's outline is smaller than the mesh's, so without the calibration the fit
+    inflates the mesh; with it the mesh stays within a fraction of that."""
+    from fancy123.enhancers.camera_search.mv_fit import fit_to_views
+    from fancy123.render import render_rgba
+    from fancy123.state import Views
+
+    mesh, cams = elevated.state.mesh, elevated.state.views.cameras
+    own = Views(render_rgba(mesh, cams), cams)
+    radius = mesh.vertices.norm(dim=-1)
+    growth = {}
+    for steps in (0, 20):
+        fit = fit_to_views(mesh, own, 30, 0.01, 96, 2e4, proxy_faces=2000, calibration_steps=steps)
+        growth[steps] = float((fit.mesh.vertices.norm(dim=-1) - radius).mean() / radius.mean())
+    assert growth[0] > 0.003, growth  # the stand-in's shrinkage, made up by inflating the mesh
+    assert abs(growth[20]) < 0.4 * growth[0], growth

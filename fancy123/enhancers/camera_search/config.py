@@ -43,6 +43,14 @@ class CameraSearchConfig:
                                   "as it is; the state's mesh is never changed)", ge=0)
     mv_fit_lr: float = param(0.01, "Adam learning rate of the MV-silhouette fit", gt=0)
     mv_fit_res: int = param(96, "MV silhouettes compared at this size in the fit (pixels)", ge=16)
+    # chosen on the development objects (elevation within 2 degrees 43/48 against 41/48), held on
+    # the others (70/92 against 67/92) and in the LGM layout (docs/fidelity.md)
+    mv_colors: bool = param(True, "colour the search's copy with the MV images unprojected onto it (sharper "
+                                  "than a backbone's blurred vertex colours; vertices no view sees keep "
+                                  "theirs)")
+    mv_fit_calibration: int = param(20, "Adam steps fitting the fit's clustered stand-in to the mesh's own "
+                                        "silhouettes first, so that its smaller outline does not inflate the "
+                                        "mesh (0: none)", ge=0)
     mv_fit_laplacian: float = param(2e4, "weight of the mean squared Laplacian of the fit's offset", ge=0)
     ambiguity: float = param(0.1, "warn (and lower the confidence) when the second-best basin's distance "
                                   "is within this fraction of the best's", ge=0, le=1)

@@ -40,12 +40,14 @@ def filled_alpha(alpha: torch.Tensor, res: int) -> torch.Tensor:
     A backbone's alpha comes from its background colour, so object regions of that colour (white
     labels, highlights) read as holes; filling what the background does not reach keeps them from
     carving the fit (a real hole, as a mug handle's, is filled too: a small error by comparison)."""
-    from scipy.ndimage import binary_fill_holes
+    from scipy.ndimage import binary_dilation, binary_fill_holes
 
     small = F.interpolate(alpha[:, None], size=(res, res), mode="area")[:, 0]
     masks = (small > 0.5).cpu().numpy()
-    filled = torch.from_numpy(np.stack([binary_fill_holes(m) for m in masks])).to(small)
-    return torch.maximum(small, filled)
+    # the holes and their rims become opaque; the outline keeps its partial coverage (rounding it
+    # up would widen every silhouette by a fraction of a pixel, and the fit inflate the mesh to match)
+    holes = np.stack([binary_dilation(binary_fill_holes(m) & ~m) for m in masks])
+    return torch.where(torch.from_numpy(holes).to(small.device), torch.ones_like(small), small)
 
 
 def cluster_proxy(vertices: torch.Tensor, faces: torch.Tensor, target_faces: int
@@ -78,7 +80,7 @@ def cluster_proxy(vertices: torch.Tensor, faces: torch.Tensor, target_faces: int
 
 
 def fit_to_views(mesh: Mesh, views: Views, steps: int, lr: float, res: int, w_laplacian: float,
-                 renderer=None, proxy_faces: int = 8000) -> MVFit:
+                 renderer=None, proxy_faces: int = 8000, calibration_steps: int = 20) -> MVFit:
     """Adam on per-face Jacobians and one global translation so that the mesh rendered at the
     views' cameras covers their alpha (compared at ``res``), with ``w_laplacian`` times the mean
     squared umbrella Laplacian of the offset keeping the deformation smooth. The lowest-loss step
@@ -86,7 +88,11 @@ def fit_to_views(mesh: Mesh, views: Views, steps: int, lr: float, res: int, w_la
 
     The fit runs on a clustered stand-in of about ``proxy_faces`` faces (:func:`cluster_proxy`;
     rasterising costs per face, and a silhouette at ``res`` needs no more); each vertex of
-    ``mesh`` then moves with its cell. The returned mesh keeps ``mesh``'s faces and colours."""
+    ``mesh`` then moves with its cell. Cell means lie inside the surface, so the stand-in's outline
+    is a little smaller than the mesh's (1-5% of the area); ``calibration_steps`` first fit the
+    stand-in to the mesh's own silhouettes, and only the offset from there is carried back
+    (otherwise the fit would inflate the mesh by the stand-in's shrinkage). The returned mesh
+    keeps ``mesh``'s faces and colours."""
     t0 = time.perf_counter()
     dev = mesh.vertices.device
     out = MVFit(mesh)
@@ -99,26 +105,43 @@ def fit_to_views(mesh: Mesh, views: Views, steps: int, lr: float, res: int, w_la
     target = filled_alpha(views.alpha.to(dev).float(), res)
     solver = PoissonSolver.build(rest, faces)
     lap = uniform_laplacian(faces, proxy.num_vertices, dtype=torch.float64)
-    jac = solver.rest_jacobians.float().clone().requires_grad_(True)
-    shift = torch.zeros(3, dtype=torch.float64, device=dev, requires_grad=True)  # the solve keeps centroids
-    opt = torch.optim.Adam([jac, shift], lr=lr)
-    rest64 = rest.double()
+    jac = solver.rest_jacobians.float().clone()
+    shift = torch.zeros(3, dtype=torch.float64, device=dev)  # the solve keeps centroids
+    start = rest.double()
+
+    def adam(target: torch.Tensor, jac: torch.Tensor, shift: torch.Tensor, start: torch.Tensor, n: int):
+        """n steps from (jac, shift); yields (loss, silhouette loss, vertices (P, 3) float64, jac,
+        shift) at every finite step; the offset is measured from ``start``."""
+        jac, shift = jac.clone().requires_grad_(True), shift.clone().requires_grad_(True)
+        opt = torch.optim.Adam([jac, shift], lr=lr)
+        for _ in range(n):
+            opt.zero_grad(set_to_none=True)
+            v64 = solver.solve(jac) + shift
+            sil = (render_alpha(proxy.with_(vertices=v64.float()), cams, renderer=renderer) - target).square().mean()
+            loss = sil + w_laplacian * laplacian_energy(lap, v64 - start).float() if w_laplacian > 0 else sil
+            value = float(loss.detach())
+            if not math.isfinite(value):
+                return
+            yield value, float(sil.detach()), v64.detach(), jac.detach(), shift.detach()
+            loss.backward()
+            opt.step()
+
+    if calibration_steps > 0:  # the stand-in fitted to the mesh's own outline: the offsets' origin
+        with torch.no_grad():
+            own = render_alpha(Mesh(mesh.vertices.detach().float().contiguous(), mesh.faces), cams, renderer=renderer)
+        best = math.inf
+        for value, _, v64, j, sh in adam(own, jac, shift, start, calibration_steps):
+            if value < best:
+                best, calibrated = value, (j.clone(), sh.clone(), v64.clone())
+        if math.isfinite(best):
+            jac, shift, start = calibrated
     best = math.inf
-    for _ in range(steps):
-        opt.zero_grad(set_to_none=True)
-        v64 = solver.solve(jac) + shift
-        sil = (render_alpha(proxy.with_(vertices=v64.float()), cams, renderer=renderer) - target).square().mean()
-        loss = sil + w_laplacian * laplacian_energy(lap, v64 - rest64).float() if w_laplacian > 0 else sil
-        value = float(loss.detach())
-        if not math.isfinite(value):
-            break
+    for value, sil, v64, _, _ in adam(target, jac, shift, start, steps):
         if math.isnan(out.loss_start):
-            out.loss_start = float(sil.detach())
+            out.loss_start = sil
         if value < best:
-            best, out.loss_best = value, float(sil.detach())
-            offset = (v64.detach() - rest64).to(mesh.vertices.dtype)
+            best, out.loss_best = value, sil
+            offset = (v64 - start).to(mesh.vertices.dtype)
             out.mesh = mesh.with_(vertices=mesh.vertices.detach() + offset[cell])
-        loss.backward()
-        opt.step()
     out.seconds = time.perf_counter() - t0
     return out

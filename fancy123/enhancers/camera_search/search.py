@@ -24,7 +24,7 @@ from ...conventions import Convention
 from ...render import render_rgba
 from ...state import InputError, Mesh, Views
 from .config import CameraSearchConfig
-from .mv_fit import fit_to_views
+from .mv_fit import MVFit, fit_to_views
 
 log = logging.getLogger(__name__)
 WHITE = (1.0, 1.0, 1.0)
@@ -199,21 +199,38 @@ def _basins(loss: np.ndarray, wrap_azimuth: bool) -> list[tuple[int, ...]]:
     return [tuple(int(x) for x in idx[i]) for i in order]
 
 
+def search_proxy(mesh: Mesh, views: Views, cfg: CameraSearchConfig, renderer=None) -> MVFit:
+    """The copy of ``mesh`` the search renders: fitted to the MV silhouettes (``cfg.mv_fit_*``)
+    and, with ``cfg.mv_colors``, coloured by the MV images unprojected onto it (the fitted
+    shape lines up with the views better than the backbone's own)."""
+    fit = fit_to_views(mesh, views, cfg.mv_fit_steps, cfg.mv_fit_lr, cfg.mv_fit_res, cfg.mv_fit_laplacian, renderer,
+                       calibration_steps=cfg.mv_fit_calibration)
+    if cfg.mv_colors and views is not None and len(views) > 0 and fit.mesh.vertex_colors is not None:
+        from ...unprojection import unproject_views
+
+        t = time.perf_counter()
+        with torch.no_grad():
+            fit.mesh = unproject_views(fit.mesh, views.to(mesh.device), renderer, mode="overwrite")
+        fit.seconds += time.perf_counter() - t
+    return fit
+
+
 def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: CameraSearchConfig,
                   renderer=None, views: Views | None = None) -> CameraEstimate:
     """Find the input image's camera for ``mesh`` (in the backbone's frame).
 
     ``views``: the backbone's MV images; with ``cfg.mv_fit_steps > 0`` a copy of the mesh is first
-    fitted to their silhouettes (:mod:`.mv_fit`) and the search renders that copy.
+    fitted to their silhouettes (:mod:`.mv_fit`), with ``cfg.mv_colors`` coloured by them
+    (:func:`search_proxy`), and the search renders that copy.
 
     Raises InputError when the input's silhouette overlaps no render of any searched camera."""
     t0 = time.perf_counter()
-    fitting = cfg.mv_fit_steps > 0 and views is not None and len(views) > 0
+    has_views = views is not None and len(views) > 0
+    fitting = cfg.mv_fit_steps > 0 and has_views
     scorer = ViewScorer(mesh, input_image, conv, cfg, renderer, fitting)  # checks the input first
     fit = None
-    if fitting:
-        fit = fit_to_views(mesh, views, cfg.mv_fit_steps, cfg.mv_fit_lr, cfg.mv_fit_res, cfg.mv_fit_laplacian,
-                           renderer)
+    if fitting or (cfg.mv_colors and has_views):
+        fit = search_proxy(mesh, views, cfg, renderer)
         scorer.mesh = fit.mesh
     mode = cfg.mode
     if mode == "auto":
