@@ -1,7 +1,7 @@
 """Pictures of camera-search cases (docs/fidelity.md, "Camera search"): one row per
-(object, input elevation) with the input, the backbone's mesh at the true camera, the mesh
-fitted to the MV silhouettes at the true camera, and that fitted mesh at the found camera (the
-search at its defaults), each labelled.
+(object, input elevation) with the input, the backbone's mesh at the true camera, the search's
+copy (fitted to the MV silhouettes, coloured by the MV images) at the true camera, and that copy at
+the found camera (the search at its defaults), each labelled.
 
     python docs/scripts/camera_search_failures.py OBJ:ELEV,OBJ:ELEV,... docs/img/OUT.png [lgm]
 
@@ -20,8 +20,7 @@ from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
 from fancy123.conventions import convention_names, get_convention
 from fancy123.enhancers.camera_search.config import CameraSearchConfig
-from fancy123.enhancers.camera_search.mv_fit import fit_to_views
-from fancy123.enhancers.camera_search.search import WHITE, make_cameras, search_camera, search_metric
+from fancy123.enhancers.camera_search.search import WHITE, make_cameras, search_camera, search_metric, search_proxy
 from fancy123.eval.protocol import camera_azimuth, camera_elevation
 from fancy123.render import default_renderer, render_rgba
 from fancy123.testing import registered_conventions
@@ -62,11 +61,10 @@ def make_rows(cases, root: Path, ctx: StageContext, conv) -> list:
         res = simulated_backbone({"input_elevation": el, "object": str(root / name), "convention": conv.name}, ctx)
         true_el = camera_elevation(res.eval_info["input_camera"])
         true_az = camera_azimuth(res.eval_info["input_camera"])
-        fit = fit_to_views(res.state.mesh, res.state.views, cfg.mv_fit_steps, cfg.mv_fit_lr, cfg.mv_fit_res,
-                           cfg.mv_fit_laplacian, ctx.renderer)
+        fit = search_proxy(res.state.mesh, res.state.views, cfg, ctx.renderer)  # what search_camera searches
         metric = search_metric(cfg.metric, fitted=True)
         est = search_camera(fit.mesh, res.state.input_image, conv,
-                            CameraSearchConfig(metric=metric, mv_fit_steps=0), ctx.renderer)
+                            CameraSearchConfig(metric=metric, mv_fit_steps=0, mv_colors=False), ctx.renderer)
         cams = make_cameras(conv, [true_el, est.elevation], [true_az, est.azimuth], 1.0, None, 256)
         with torch.no_grad():
             initial = render_rgba(res.state.mesh, cams[0], background=WHITE, renderer=ctx.renderer)[0, ..., :3]
@@ -76,8 +74,8 @@ def make_rows(cases, root: Path, ctx: StageContext, conv) -> list:
         rows.append(np.concatenate([
             tile(inp, f"{name[:24]} input, el {true_el:.0f} az {true_az:.0f}"),
             tile(initial, f"backbone mesh at el {true_el:.0f} az {true_az:.0f} (true)"),
-            tile(fitted[0], f"MV-fitted mesh at el {true_el:.0f} az {true_az:.0f} (true)"),
-            tile(fitted[1], f"MV-fitted at {est.elevation:.0f}, {est.azimuth:.0f} (found, conf {est.confidence:.2f})"),
+            tile(fitted[0], f"search copy at el {true_el:.0f} az {true_az:.0f} (true)"),
+            tile(fitted[1], f"search copy at {est.elevation:.0f}, {est.azimuth:.0f} (found, conf {est.confidence:.2f})"),
         ], 1))
         print(name, el, "found", est.elevation, est.azimuth, "confidence", round(est.confidence, 3), flush=True)
     return rows
