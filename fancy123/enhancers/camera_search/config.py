@@ -42,7 +42,10 @@ class CameraSearchConfig:
                                   "squeezed or bulged mesh stops pulling the search off (0: search the mesh "
                                   "as it is; the state's mesh is never changed)", ge=0)
     mv_fit_lr: float = param(0.01, "Adam learning rate of the MV-silhouette fit", gt=0)
-    mv_fit_res: int = param(96, "MV silhouettes compared at this size in the fit (pixels)", ge=16)
+    # 160 against 96: elevation within 2 degrees 45/48 against 44/48 on the development objects,
+    # 83/92 against 73/92 on the held-out ones (docs/fidelity.md), for about twice the fit's time
+    mv_fit_res: int = param(160, "MV silhouettes compared at this size in the fit (pixels; at most the "
+                                 "views' own)", ge=16)
     # chosen on the development objects (elevation within 2 degrees 43/48 against 41/48), held on
     # the others (70/92 against 67/92) and in the LGM layout (docs/fidelity.md)
     mv_colors: bool = param(True, "colour the search's copy with the MV images unprojected onto it (sharper "
