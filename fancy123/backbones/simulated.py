@@ -28,10 +28,10 @@ elevation 0); with absolute angles (LGM, CRM, Unique3D) the GT frame is kept, so
 camera stays at ``input_azimuth`` and there is an azimuth to find. The squeeze of ``distort``
 is always across the input view (applied in the input-relative frame). Objects are scaled to
 the convention's ``object_radius`` (1 for InstantMesh; LGM frames them smaller), every defect
-staying relative to the object's size. The returned ground truth is in the backbone's frame too. ``state.input_camera`` is None (a real backbone does not
-know the input elevation). The truth behind every defect (the input camera, the warp fields,
-the clean views and normals, the mesh before its shape defects) is in ``eval_info``, which
-only evaluation reads.
+staying relative to the object's size. The returned ground truth is in the backbone's frame
+too. ``state.input_camera`` is None (a real backbone does not know the input elevation). The
+truth behind every defect (the input camera, the warp fields, the clean views and normals, the
+mesh before its shape defects) is in ``eval_info``, which only evaluation reads.
 
 Settings: :class:`fancy123.backbones.config.SimulatedBackboneConfig` (``backbone.<key>``).
 """
@@ -77,10 +77,8 @@ def rotation_about_y(degrees: float) -> torch.Tensor:
 def unit_frame(conv: Convention) -> Convention:
     """The convention with its cameras moved (orthographic: its view widened) by
     ``1 / object_radius``: they see a unit-radius object as the backbone's see one of
-    ``object_radius``. Radius 1: ``conv`` itself."""
+    ``object_radius`` (radius 1: the same cameras)."""
     r = float(conv.object_radius)
-    if r == 1.0:
-        return conv
     return dataclasses.replace(conv, distance=conv.distance / r, input_distance=conv.input_distance / r,
                                ortho_extent=None if conv.ortho_extent is None else conv.ortho_extent / r)
 
@@ -145,11 +143,11 @@ def simulated_backbone(cfg: SimulatedBackboneConfig | Mapping | None, ctx: Stage
     shaped = defects.smooth_geometry(verts_t, faces_t, cfg.geometry_smooth)
     shaped = defects.flatten_depth(shaped, cfg.flatten, input_camera.centers[0])
     shaped = _distort_across_input(shaped, cfg.distort, rng["distort"], in_azim)
-    if conv.object_radius != 1.0:  # to the backbone's frame (radius 1: bit-identical path)
-        r = float(conv.object_radius)
-        shaped, verts_t, gt = shaped * r, verts_t * r, gt.with_(vertices=gt.vertices * r)
-        input_camera = conv.input_cameras(elevation=in_elev, azimuth=in_azim, res=cfg.input_res)
-        mv_cameras = conv.mv_cameras(view_res)
+    # to the backbone's frame and cameras (radius 1: x * 1.0 is x, the same numbers as ever)
+    r = float(conv.object_radius)
+    shaped, verts_t, gt = shaped * r, verts_t * r, gt.with_(vertices=gt.vertices * r)
+    input_camera = conv.input_cameras(elevation=in_elev, azimuth=in_azim, res=cfg.input_res)
+    mv_cameras = conv.mv_cameras(view_res)
     mesh = Mesh(shaped.float().contiguous(), faces_t, colors)
     timings["mesh_defects"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
