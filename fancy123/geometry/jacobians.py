@@ -82,11 +82,14 @@ class JacobianOperator:
         grad: scipy (3F, V) libigl ``grad`` (rows: all d/dx, then all d/dy, then all d/dz).
         areas: (F,) float64 numpy face areas (libigl ``doublearea`` / 2), floored at a tiny
             positive value so degenerate faces weigh nothing but keep the system well posed.
+        degenerate: (F,) bool numpy: faces of (near) zero area, whose gradient libigl leaves
+            non-finite; their rows of ``grad`` are zero (a zero Jacobian, no influence).
         grad_op: ``G`` (3F, V) and div_op: ``G^T A`` (V, 3F) as :class:`SparseLinear` (float64).
     """
 
     grad: sp.csr_matrix
     areas: np.ndarray
+    degenerate: np.ndarray
     grad_op: SparseLinear
     div_op: SparseLinear
     num_vertices: int
@@ -101,11 +104,20 @@ class JacobianOperator:
         grad = sp.csr_matrix(igl.grad(v, f))
         area = igl.doublearea(v, f).reshape(-1) / 2
         floor = max(float(area.mean()), 1e-30) * 1e-10
+        # zero-area faces (collinear or coincident corners: common in remeshed and scanned meshes)
+        # get non-finite gradient rows from libigl; they carry no surface, so they get none
+        rows_bad = ~np.isfinite(grad.multiply(grad).sum(1).A1)
+        degenerate = (area <= floor) | rows_bad.reshape(3, -1).any(0)
+        if degenerate.any():
+            keep = sp.diags((~np.tile(degenerate, 3)).astype(np.float64))
+            grad = (keep @ grad.tocsr()).tocsr()
+            grad.data[~np.isfinite(grad.data)] = 0.0
+            grad.eliminate_zeros()
         area = np.maximum(area, floor)
         dev = vertices.device
         div = (grad.T @ sp.diags(np.tile(area, 3))).tocsr()
-        return cls(grad, area, SparseLinear.from_scipy(grad, dtype, dev), SparseLinear.from_scipy(div, dtype, dev),
-                   int(v.shape[0]), int(f.shape[0]))
+        return cls(grad, area, degenerate, SparseLinear.from_scipy(grad, dtype, dev),
+                   SparseLinear.from_scipy(div, dtype, dev), int(v.shape[0]), int(f.shape[0]))
 
     def jacobians(self, vertices: torch.Tensor) -> torch.Tensor:
         """Per-face Jacobians (F, 3, 3) ``J[f, c, d] = dV_c/dx_d`` of positions (V, 3);

@@ -7,6 +7,12 @@ translated so that its vertex centroid is the rest mesh's. ``L`` (reduced) is fa
 per mesh with cholespy (CPU or CUDA); the backward of the solve is a solve with the same factor
 (``L`` is symmetric), so gradients flow from the positions to the Jacobians. Everything runs in
 float64: the Jacobian-to-position map loses digits in float32 on meshes of 10^5 vertices.
+
+Faces of zero area have no gradient (``JacobianOperator.degenerate``). Their vertices are also
+held, with a weight ``DEGENERATE_WEIGHT`` of the system's mean diagonal, to move as their
+neighbours do (:func:`_hold_degenerate`): a vertex that lies on degenerate faces only would
+otherwise be unconstrained (a singular system). ``solve(rest_jacobians)`` still gives back the
+rest mesh.
 """
 from __future__ import annotations
 
@@ -20,6 +26,7 @@ import torch
 from .jacobians import JacobianOperator, connected_components
 
 log = logging.getLogger(__name__)
+DEGENERATE_WEIGHT = 1e-4
 
 
 class _CholeskySolve(torch.autograd.Function):
@@ -63,6 +70,7 @@ class PoissonSolver:
     rest_jacobians: torch.Tensor
     num_vertices: int
     _solver: object = None
+    rest_rhs: torch.Tensor | None = None  # (V, 3) float64 constant right-hand side of the degenerate term
 
     @classmethod
     def build(cls, vertices: torch.Tensor, faces: torch.Tensor) -> "PoissonSolver":
@@ -73,6 +81,9 @@ class PoissonSolver:
         nv = int(vertices.shape[0])
         op = JacobianOperator.build(vertices, faces)
         lap = (op.grad.T @ sp.diags(np.tile(op.areas, 3)) @ op.grad).tocsr()
+        rest_rhs = None
+        if op.degenerate.any():
+            lap, rest_rhs = _hold_degenerate(lap, vertices, faces, op.degenerate)
         labels = connected_components(faces.detach().cpu().numpy(), nv)
         ncomp = int(labels.max()) + 1
         # pin the first vertex of each component
@@ -92,7 +103,11 @@ class PoissonSolver:
             solver = CholeskySolverD(int(free.size), t(reduced.row, torch.int32), t(reduced.col, torch.int32),
                                      t(reduced.data, torch.float64), MatrixType.COO)
         log.debug("poisson: %d vertices, %d faces, %d components", nv, op.num_faces, ncomp)
-        return cls(op, lab_t, torch.from_numpy(free).to(dev), centroids, counts, op.jacobians(v64), nv, solver)
+        if rest_rhs is not None:
+            log.debug("poisson: %d degenerate faces held by the umbrella term", int(op.degenerate.sum()))
+            rest_rhs = torch.from_numpy(rest_rhs).to(dev)
+        return cls(op, lab_t, torch.from_numpy(free).to(dev), centroids, counts, op.jacobians(v64), nv, solver,
+                   rest_rhs)
 
     @property
     def num_components(self) -> int:
@@ -102,6 +117,8 @@ class PoissonSolver:
         """Vertex positions (V, 3) float64 from per-face Jacobians (F, 3, 3) (any float dtype);
         differentiable w.r.t. ``jacobians``. ``solve(rest_jacobians)`` gives back the rest mesh."""
         rhs = self.op.divergence(jacobians)  # (V, 3) float64
+        if self.rest_rhs is not None:
+            rhs = rhs + self.rest_rhs
         out = torch.zeros(self.num_vertices, 3, dtype=torch.float64, device=rhs.device)
         if self._solver is not None:
             x = _CholeskySolve.apply(rhs[self.free], self._solver)
@@ -111,3 +128,31 @@ class PoissonSolver:
         mean = torch.zeros(ncomp, 3, dtype=out.dtype, device=out.device).index_add(0, self.labels, out)
         shift = self.centroids - mean / self.counts[:, None]
         return out + shift[self.labels]
+
+
+def _hold_degenerate(lap: sp.csr_matrix, vertices: torch.Tensor, faces: torch.Tensor, degenerate: np.ndarray
+                     ) -> tuple[sp.csr_matrix, np.ndarray]:
+    """``lap + w P^T P`` and ``w P^T P V0`` (V, 3): the least-squares term ``w ||P (V - V0)||^2``
+    on the offset of each vertex of a degenerate face from the inverse-distance-weighted mean of its
+    neighbours' offsets (``P = I - W``, rows summing to zero: translation invariant, so the pinning
+    still applies, and zero at the rest mesh). A vertex coincident with a neighbour moves with it, an
+    edge's midpoint with the edge. ``w`` is ``DEGENERATE_WEIGHT`` times the mean diagonal of ``lap``."""
+    v0 = vertices.detach().double().cpu().numpy()
+    f = faces.detach().cpu().numpy().astype(np.int64)
+    nv = v0.shape[0]
+    held = np.unique(f[degenerate])
+    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
+    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
+    adj = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(nv, nv))[held].tocoo()
+    i, j = held[adj.row], adj.col
+    keep = i != j
+    i, j, r = i[keep], j[keep], adj.row[keep]
+    extent = float(np.ptp(v0, axis=0).max()) if nv else 1.0
+    inv = 1.0 / (np.linalg.norm(v0[i] - v0[j], axis=1) + 1e-9 * max(extent, 1e-30))
+    total = np.bincount(r, weights=inv, minlength=held.size)
+    weights = sp.csr_matrix((inv / total[r], (r, j)), shape=(held.size, nv))
+    p = (sp.csr_matrix((np.ones(held.size), (np.arange(held.size), held)), shape=(held.size, nv)) - weights).tocsr()
+    diag = lap.diagonal()
+    w = DEGENERATE_WEIGHT * float(diag[diag > 0].mean() if (diag > 0).any() else 1.0)
+    ptp = (p.T @ p).tocsr()
+    return (lap + w * ptp).tocsr(), w * (ptp @ v0)

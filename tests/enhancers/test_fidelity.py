@@ -92,3 +92,22 @@ def test_jacobians_stay_smooth_where_per_vertex_optimisation_does_not(distorted)
           for k, v in {"initial": mesh.vertices, **out}.items()}
     assert cd["jacobians"] < 0.8 * cd["initial"], cd
     assert cd["jacobians"] < cd["vertices"], cd
+
+
+def test_zero_area_faces_deform_without_nan(distorted):
+    """Remeshed and scanned meshes carry zero-area faces (coincident or collinear corners), whose
+    gradient libigl leaves non-finite; the deformation must run on them all the same."""
+    s = _state(distorted)
+    m = s.mesh
+    f = m.faces
+    n = m.num_vertices
+    dup = m.vertices[f[:50, 0]]  # 50 new vertices, each on a vertex of the mesh
+    faces = torch.cat([f, torch.stack([f[:50, 0], torch.arange(n, n + 50), f[:50, 1]], 1)])
+    colors = torch.cat([m.vertex_colors, m.vertex_colors[f[:50, 0]]])
+    s.mesh = m.with_(vertices=torch.cat([m.vertices, dup]), faces=faces, vertex_colors=colors)
+    out = fidelity_enhancer(s, FidelityConfig(iterations=10, opt_res=128), StageContext(progress=False))
+    assert out.artifacts["fidelity_nan_stop"] == 0.0
+    assert out.artifacts["fidelity_loss_best"] < out.artifacts["fidelity_loss_start"]
+    assert torch.isfinite(out.mesh.vertices).all()
+    moved = out.mesh.vertices
+    assert float((moved[n:] - moved[f[:50, 0]]).norm(dim=1).max()) < 0.01  # they stay on their vertex

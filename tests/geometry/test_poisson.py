@@ -112,3 +112,36 @@ def test_laplacian_is_zero_on_flat_grid_interior():
     bumped = v.clone()
     bumped[interior[0], 2] = 1.0
     assert float(laplacian_energy(lap, bumped)) > 0
+
+
+def _with_degenerate_faces():
+    """A sphere plus two zero-area faces: one on a new vertex coincident with vertex 5 (that vertex
+    lies on no other face), one on a new vertex at the midpoint of an edge (collinear corners)."""
+    v, f = _icosphere_like()
+    a, b = int(f[0, 0]), int(f[0, 1])
+    extra = torch.stack([v[5], (v[a] + v[b]) / 2])
+    n = v.shape[0]
+    faces = torch.cat([f, torch.tensor([[5, n, int(f[7, 1])], [a, n + 1, b]])])
+    return torch.cat([v, extra]), faces, n
+
+
+def test_degenerate_faces_solve_finite_and_follow_their_neighbours():
+    v, f, n = _with_degenerate_faces()
+    solver = PoissonSolver.build(v, f)
+    assert solver.op.degenerate.sum() == 2 and solver.op.degenerate[-2:].all()
+    assert torch.isfinite(solver.rest_jacobians).all()
+    assert float((solver.solve(solver.rest_jacobians) - v).abs().max()) < 1e-9
+    stretch = torch.diag(torch.tensor([1.5, 1.0, 1.0], dtype=torch.float64))
+    jac = (stretch @ solver.rest_jacobians).requires_grad_()
+    out = solver.solve(jac)
+    out.square().sum().backward()
+    out = out.detach()
+    assert torch.isfinite(out).all() and torch.isfinite(jac.grad).all()
+    # the surface stretches as without the extra faces (up to the translation their vertices add
+    # to the restored centroid), and the extra vertices go with it
+    plain = PoissonSolver.build(v[:n], f[:-2])
+    want = plain.solve(stretch @ plain.rest_jacobians)
+    assert float(((out[:n] - out[:n].mean(0)) - (want - want.mean(0))).abs().max()) < 1e-3
+    assert float((out[n] - out[5]).norm()) < 0.01  # the coincident vertex stays on vertex 5 (radius 1)
+    a, b = int(f[0, 0]), int(f[0, 1])
+    assert float((out[n + 1] - (out[a] + out[b]) / 2).norm()) < 0.05  # the midpoint stays near the edge
