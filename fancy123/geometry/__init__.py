@@ -3,7 +3,7 @@ Jacobians back into vertex positions (Neural Jacobian Fields / APAP, SPEC sectio
 Laplacians of the smoothness term. CPU and CUDA through the same torch code."""
 from .jacobians import JacobianOperator, SparseLinear, connected_components
 from .laplacian import laplacian_energy, uniform_laplacian
-from .poisson import PoissonSolver
+from .poisson import PoissonError, PoissonSolver
 
-__all__ = ["JacobianOperator", "PoissonSolver", "SparseLinear", "connected_components", "laplacian_energy",
+__all__ = ["JacobianOperator", "PoissonError", "PoissonSolver", "SparseLinear", "connected_components", "laplacian_energy",
            "uniform_laplacian"]

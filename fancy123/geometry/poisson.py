@@ -8,11 +8,12 @@ per mesh with cholespy (CPU or CUDA); the backward of the solve is a solve with 
 (``L`` is symmetric), so gradients flow from the positions to the Jacobians. Everything runs in
 float64: the Jacobian-to-position map loses digits in float32 on meshes of 10^5 vertices.
 
-Faces of zero area have no gradient (``JacobianOperator.degenerate``). Their vertices are also
-held, with a weight ``DEGENERATE_WEIGHT`` of the system's mean diagonal, to move as their
-neighbours do (:func:`_hold_degenerate`): a vertex that lies on degenerate faces only would
-otherwise be unconstrained (a singular system). ``solve(rest_jacobians)`` still gives back the
-rest mesh.
+Faces of zero area carry no surface and get no gradient (``JacobianOperator.degenerate``); the
+components are those of the other faces. A vertex on degenerate faces only (a "loose" vertex, in
+no face with area) is left out of the system, which it would make singular, and moves with its
+neighbours: by the inverse-distance mean of their displacements, or the nearest vertex's where
+all its neighbours are loose too (:func:`_follow_matrix`). ``solve(rest_jacobians)`` still gives
+back the rest mesh.
 """
 from __future__ import annotations
 
@@ -23,10 +24,13 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
-from .jacobians import JacobianOperator, connected_components
+from .jacobians import JacobianOperator, SparseLinear, connected_components
 
 log = logging.getLogger(__name__)
-DEGENERATE_WEIGHT = 1e-4
+
+
+class PoissonError(ValueError):
+    """The Poisson system of a mesh could not be factorised (the message says why and what to do)."""
 
 
 class _CholeskySolve(torch.autograd.Function):
@@ -60,6 +64,8 @@ class PoissonSolver:
         centroids: (C, 3) float64 rest centroid of each component.
         counts: (C,) float64 vertices per component.
         rest_jacobians: (F, 3, 3) float64 ``J0 = grad V0``.
+        loose: (L,) int64 ids of the vertices on degenerate faces only, or None; follow: their
+            (L, V) weights over the other vertices' displacements; rest: (V, 3) float64 ``V0``.
     """
 
     op: JacobianOperator
@@ -70,7 +76,9 @@ class PoissonSolver:
     rest_jacobians: torch.Tensor
     num_vertices: int
     _solver: object = None
-    rest_rhs: torch.Tensor | None = None  # (V, 3) float64 constant right-hand side of the degenerate term
+    loose: torch.Tensor | None = None
+    follow: SparseLinear | None = None
+    rest: torch.Tensor | None = None
 
     @classmethod
     def build(cls, vertices: torch.Tensor, faces: torch.Tensor) -> "PoissonSolver":
@@ -81,11 +89,22 @@ class PoissonSolver:
         nv = int(vertices.shape[0])
         op = JacobianOperator.build(vertices, faces)
         lap = (op.grad.T @ sp.diags(np.tile(op.areas, 3)) @ op.grad).tocsr()
-        rest_rhs = None
-        if op.degenerate.any():
-            lap, rest_rhs = _hold_degenerate(lap, vertices, faces, op.degenerate)
-        labels = connected_components(faces.detach().cpu().numpy(), nv)
+        f = faces.detach().cpu().numpy().astype(np.int64)
+        good = ~op.degenerate
+        labels = connected_components(f[good], nv)  # a loose vertex is a component of its own
         ncomp = int(labels.max()) + 1
+        loose = follow = None
+        if op.degenerate.any():
+            on_good = np.zeros(nv, dtype=bool)
+            on_good[f[good].ravel()] = True
+            is_loose = np.zeros(nv, dtype=bool)
+            is_loose[f[op.degenerate].ravel()] = True
+            is_loose &= ~on_good
+            if is_loose.any() and on_good.any():
+                loose = np.nonzero(is_loose)[0]
+                follow = SparseLinear.from_scipy(_follow_matrix(vertices, f, loose, on_good), device=dev)
+            log.debug("poisson: %d degenerate faces, %d vertices on them only", int(op.degenerate.sum()),
+                      int(is_loose.sum()))
         # pin the first vertex of each component
         _, first = np.unique(labels, return_index=True)
         keep = np.ones(nv, dtype=bool)
@@ -100,14 +119,19 @@ class PoissonSolver:
         if free.size:
             def t(a, dtype):
                 return torch.from_numpy(np.ascontiguousarray(a)).to(device=dev, dtype=dtype)
-            solver = CholeskySolverD(int(free.size), t(reduced.row, torch.int32), t(reduced.col, torch.int32),
-                                     t(reduced.data, torch.float64), MatrixType.COO)
+            try:
+                solver = CholeskySolverD(int(free.size), t(reduced.row, torch.int32), t(reduced.col, torch.int32),
+                                         t(reduced.data, torch.float64), MatrixType.COO)
+            except ValueError as exc:  # cholespy: "Matrix is not positive definite!"
+                raise PoissonError(f"the Poisson system of this mesh ({nv} vertices, {op.num_faces} faces, "
+                                   f"{int(op.degenerate.sum())} of zero area) cannot be factorised ({exc}); "
+                                   "near-degenerate faces are the usual cause: clean the mesh (e.g. "
+                                   "trimesh's process=True, or pymeshlab's duplicate-vertex and "
+                                   "null-face removal)") from exc
         log.debug("poisson: %d vertices, %d faces, %d components", nv, op.num_faces, ncomp)
-        if rest_rhs is not None:
-            log.debug("poisson: %d degenerate faces held by the umbrella term", int(op.degenerate.sum()))
-            rest_rhs = torch.from_numpy(rest_rhs).to(dev)
         return cls(op, lab_t, torch.from_numpy(free).to(dev), centroids, counts, op.jacobians(v64), nv, solver,
-                   rest_rhs)
+                   None if loose is None else torch.from_numpy(loose).to(dev), follow,
+                   None if loose is None else v64.clone())
 
     @property
     def num_components(self) -> int:
@@ -117,8 +141,6 @@ class PoissonSolver:
         """Vertex positions (V, 3) float64 from per-face Jacobians (F, 3, 3) (any float dtype);
         differentiable w.r.t. ``jacobians``. ``solve(rest_jacobians)`` gives back the rest mesh."""
         rhs = self.op.divergence(jacobians)  # (V, 3) float64
-        if self.rest_rhs is not None:
-            rhs = rhs + self.rest_rhs
         out = torch.zeros(self.num_vertices, 3, dtype=torch.float64, device=rhs.device)
         if self._solver is not None:
             x = _CholeskySolve.apply(rhs[self.free], self._solver)
@@ -127,32 +149,38 @@ class PoissonSolver:
         ncomp = self.num_components
         mean = torch.zeros(ncomp, 3, dtype=out.dtype, device=out.device).index_add(0, self.labels, out)
         shift = self.centroids - mean / self.counts[:, None]
-        return out + shift[self.labels]
+        out = out + shift[self.labels]
+        if self.loose is not None:  # loose vertices take their neighbours' displacement
+            out = out.index_put((self.loose,), self.rest[self.loose] + self.follow @ (out - self.rest))
+        return out
 
 
-def _hold_degenerate(lap: sp.csr_matrix, vertices: torch.Tensor, faces: torch.Tensor, degenerate: np.ndarray
-                     ) -> tuple[sp.csr_matrix, np.ndarray]:
-    """``lap + w P^T P`` and ``w P^T P V0`` (V, 3): the least-squares term ``w ||P (V - V0)||^2``
-    on the offset of each vertex of a degenerate face from the inverse-distance-weighted mean of its
-    neighbours' offsets (``P = I - W``, rows summing to zero: translation invariant, so the pinning
-    still applies, and zero at the rest mesh). A vertex coincident with a neighbour moves with it, an
-    edge's midpoint with the edge. ``w`` is ``DEGENERATE_WEIGHT`` times the mean diagonal of ``lap``."""
-    v0 = vertices.detach().double().cpu().numpy()
-    f = faces.detach().cpu().numpy().astype(np.int64)
-    nv = v0.shape[0]
-    held = np.unique(f[degenerate])
-    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0]])
-    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2]])
-    adj = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(nv, nv))[held].tocoo()
-    i, j = held[adj.row], adj.col
-    keep = i != j
-    i, j, r = i[keep], j[keep], adj.row[keep]
-    extent = float(np.ptp(v0, axis=0).max()) if nv else 1.0
-    inv = 1.0 / (np.linalg.norm(v0[i] - v0[j], axis=1) + 1e-9 * max(extent, 1e-30))
-    total = np.bincount(r, weights=inv, minlength=held.size)
-    weights = sp.csr_matrix((inv / total[r], (r, j)), shape=(held.size, nv))
-    p = (sp.csr_matrix((np.ones(held.size), (np.arange(held.size), held)), shape=(held.size, nv)) - weights).tocsr()
-    diag = lap.diagonal()
-    w = DEGENERATE_WEIGHT * float(diag[diag > 0].mean() if (diag > 0).any() else 1.0)
-    ptp = (p.T @ p).tocsr()
-    return (lap + w * ptp).tocsr(), w * (ptp @ v0)
+def _follow_matrix(vertices: torch.Tensor, faces: np.ndarray, loose: np.ndarray, on_good: np.ndarray
+                   ) -> sp.csr_matrix:
+    """(L, V) weights of each loose vertex over the displacements of non-loose vertices: the
+    inverse-distance weights of its mesh neighbours that lie on a face with area (a coincident
+    twin dominates, an edge's midpoint takes the mean of the two ends), or 1 on the nearest such
+    vertex where it has none. vertices (V, 3); faces (F, 3) int64; loose (L,) ids; on_good (V,) bool."""
+    from scipy.spatial import cKDTree
+
+    v = vertices.detach().double().cpu().numpy()
+    nv = v.shape[0]
+    rows = np.concatenate([faces[:, k] for k in (0, 1, 2, 1, 2, 0)])
+    cols = np.concatenate([faces[:, k] for k in (1, 2, 0, 0, 1, 2)])
+    adj = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(nv, nv))[loose].tocoo()
+    r, c = adj.row, adj.col
+    sel = on_good[c]
+    r, c = r[sel], c[sel]
+    _, first = np.unique(np.stack([r, c], 1), axis=0, return_index=True)  # each neighbour once
+    r, c = r[first], c[first]
+    eps = 1e-6 * max(float(np.ptp(v, axis=0).max()), 1e-30)
+    w = 1.0 / (np.linalg.norm(v[loose[r]] - v[c], axis=1) + eps)
+    lonely = np.setdiff1d(np.arange(loose.size), r)
+    if lonely.size:
+        good_ids = np.nonzero(on_good)[0]
+        _, k = cKDTree(v[good_ids]).query(v[loose[lonely]])
+        r = np.concatenate([r, lonely])
+        c = np.concatenate([c, good_ids[k]])
+        w = np.concatenate([w, np.ones(lonely.size)])
+    total = np.bincount(r, weights=w, minlength=loose.size)
+    return sp.csr_matrix((w / total[r], (r, c)), shape=(loose.size, nv))

@@ -129,6 +129,7 @@ def test_degenerate_faces_solve_finite_and_follow_their_neighbours():
     v, f, n = _with_degenerate_faces()
     solver = PoissonSolver.build(v, f)
     assert solver.op.degenerate.sum() == 2 and solver.op.degenerate[-2:].all()
+    assert solver.loose.tolist() == [n, n + 1]  # on degenerate faces only
     assert torch.isfinite(solver.rest_jacobians).all()
     assert float((solver.solve(solver.rest_jacobians) - v).abs().max()) < 1e-9
     stretch = torch.diag(torch.tensor([1.5, 1.0, 1.0], dtype=torch.float64))
@@ -137,11 +138,33 @@ def test_degenerate_faces_solve_finite_and_follow_their_neighbours():
     out.square().sum().backward()
     out = out.detach()
     assert torch.isfinite(out).all() and torch.isfinite(jac.grad).all()
-    # the surface stretches as without the extra faces (up to the translation their vertices add
-    # to the restored centroid), and the extra vertices go with it
+    # the surface stretches exactly as without the extra faces, and the extra vertices go with it
     plain = PoissonSolver.build(v[:n], f[:-2])
-    want = plain.solve(stretch @ plain.rest_jacobians)
-    assert float(((out[:n] - out[:n].mean(0)) - (want - want.mean(0))).abs().max()) < 1e-3
-    assert float((out[n] - out[5]).norm()) < 0.01  # the coincident vertex stays on vertex 5 (radius 1)
+    assert float((out[:n] - plain.solve(stretch @ plain.rest_jacobians)).abs().max()) < 1e-9
+    assert float((out[n] - out[5]).norm()) < 1e-5  # the coincident vertex stays on vertex 5
     a, b = int(f[0, 0]), int(f[0, 1])
-    assert float((out[n + 1] - (out[a] + out[b]) / 2).norm()) < 0.05  # the midpoint stays near the edge
+    assert float((out[n + 1] - (out[a] + out[b]) / 2).norm()) < 1e-9  # the midpoint stays the midpoint
+
+
+def test_unfactorisable_system_stops_fidelity_cleanly(monkeypatch, example_object):
+    """A system cholespy cannot factorise (near-degenerate faces) is a clear error, and the
+    fidelity loop turns it into a stop that keeps the mesh as it was."""
+    from fancy123.enhancers.fidelity import FidelityConfig, deform_to_input
+    from fancy123.geometry import PoissonError, poisson
+
+    class Refusing:
+        def __init__(self, *args):
+            raise ValueError("Matrix is not positive definite!")
+
+    import cholespy
+    monkeypatch.setattr(cholespy, "CholeskySolverD", Refusing)
+    v, f = _icosphere_like()
+    with pytest.raises(PoissonError, match="cannot be factorised.*clean the mesh"):
+        poisson.PoissonSolver.build(v, f)
+    mesh = load_gso_object(example_object)
+    image = torch.ones(64, 64, 4)
+    from fancy123.cameras import Cameras
+    cam = Cameras.from_orbit([0.0], [0.0], 4.0, 64, fov_y_deg=30.0)
+    result = deform_to_input(mesh, image, cam, FidelityConfig(iterations=5, opt_res=64))
+    assert "cannot be factorised" in result.stopped
+    assert torch.equal(result.vertices, mesh.vertices)

@@ -10,6 +10,7 @@ state's mesh is not changed.
 """
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -18,9 +19,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ...geometry import PoissonSolver, laplacian_energy, uniform_laplacian
+from ...geometry import PoissonError, PoissonSolver, laplacian_energy, uniform_laplacian
 from ...render import render_alpha
 from ...state import Mesh, Views
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -103,7 +106,12 @@ def fit_to_views(mesh: Mesh, views: Views, steps: int, lr: float, res: int, w_la
     res = min(res, int(views.images.shape[1]))
     cams = views.cameras.to(dev).with_resolution(res)
     target = filled_alpha(views.alpha.to(dev).float(), res)
-    solver = PoissonSolver.build(rest, faces)
+    try:
+        solver = PoissonSolver.build(rest, faces)
+    except PoissonError as exc:
+        log.warning("camera_search: no MV-silhouette fit, the stand-in's %s", exc)
+        out.seconds = time.perf_counter() - t0
+        return out
     lap = uniform_laplacian(faces, proxy.num_vertices, dtype=torch.float64)
     jac = solver.rest_jacobians.float().clone()
     shift = torch.zeros(3, dtype=torch.float64, device=dev)  # the solve keeps centroids

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from ...cameras import Cameras
-from ...geometry import PoissonSolver, laplacian_energy, uniform_laplacian
+from ...geometry import PoissonError, PoissonSolver, laplacian_energy, uniform_laplacian
 from ...render import render_alpha, render_rgba
 from ...state import Mesh, Views
 from ..camera_search.search import WHITE, target_images
@@ -58,7 +58,11 @@ def deform_to_input(mesh: Mesh, input_image: torch.Tensor, camera: Cameras, cfg:
     lap = uniform_laplacian(mesh.faces, mesh.num_vertices, dtype=torch.float64)
     rest64 = rest.double()
     if cfg.variables == "jacobians":
-        solver = PoissonSolver.build(rest, mesh.faces)
+        try:
+            solver = PoissonSolver.build(rest, mesh.faces)
+        except PoissonError as exc:
+            result.stopped = str(exc)
+            return result
         var = solver.rest_jacobians.float().clone().requires_grad_(True)
         positions = solver.solve
     else:  # per-vertex offsets: the comparison the Jacobian parametrisation is judged against
