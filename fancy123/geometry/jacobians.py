@@ -106,12 +106,12 @@ class JacobianOperator:
         floor = max(float(area.mean()), 1e-30) * 1e-10
         # zero-area faces (collinear or coincident corners: common in remeshed and scanned meshes)
         # get non-finite gradient rows from libigl; they carry no surface, so they get none
-        rows_bad = ~np.isfinite(grad.multiply(grad).sum(1).A1)
-        degenerate = (area <= floor) | rows_bad.reshape(3, -1).any(0)
+        row_of_entry = np.repeat(np.arange(grad.shape[0]), np.diff(grad.indptr))
+        bad_rows = np.zeros(grad.shape[0], dtype=bool)
+        bad_rows[row_of_entry[~np.isfinite(grad.data)]] = True
+        degenerate = (area <= floor) | bad_rows.reshape(3, -1).any(0)
         if degenerate.any():
-            keep = sp.diags((~np.tile(degenerate, 3)).astype(np.float64))
-            grad = (keep @ grad.tocsr()).tocsr()
-            grad.data[~np.isfinite(grad.data)] = 0.0
+            grad.data[np.tile(degenerate, 3)[row_of_entry]] = 0.0
             grad.eliminate_zeros()
         area = np.maximum(area, floor)
         dev = vertices.device

@@ -161,18 +161,14 @@ def _follow_matrix(vertices: torch.Tensor, faces: np.ndarray, loose: np.ndarray,
     inverse-distance weights of its mesh neighbours that lie on a face with area (a coincident
     twin dominates, an edge's midpoint takes the mean of the two ends), or 1 on the nearest such
     vertex where it has none. vertices (V, 3); faces (F, 3) int64; loose (L,) ids; on_good (V,) bool."""
+    import igl
     from scipy.spatial import cKDTree
 
     v = vertices.detach().double().cpu().numpy()
     nv = v.shape[0]
-    rows = np.concatenate([faces[:, k] for k in (0, 1, 2, 1, 2, 0)])
-    cols = np.concatenate([faces[:, k] for k in (1, 2, 0, 0, 1, 2)])
-    adj = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(nv, nv))[loose].tocoo()
-    r, c = adj.row, adj.col
-    sel = on_good[c]
-    r, c = r[sel], c[sel]
-    _, first = np.unique(np.stack([r, c], 1), axis=0, return_index=True)  # each neighbour once
-    r, c = r[first], c[first]
+    adj = sp.csr_matrix(igl.adjacency_matrix(faces), shape=(nv, nv))[loose].tocoo()  # each neighbour once
+    sel = on_good[adj.col]
+    r, c = adj.row[sel], adj.col[sel]
     eps = 1e-6 * max(float(np.ptp(v, axis=0).max()), 1e-30)
     w = 1.0 / (np.linalg.norm(v[loose[r]] - v[c], axis=1) + eps)
     lonely = np.setdiff1d(np.arange(loose.size), r)
