@@ -169,14 +169,16 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
                 cfg = CameraSearchConfig(metric=search_metric(m, fitted=base.mv_fit_steps > 0),
                                          **{**extra, "mv_fit_steps": 0, "mv_colors": False})
                 t = time.time()
-                est = search_camera(fit.mesh, res.state.input_image, conv, cfg, ctx.renderer)
+                # the views are passed for the tangency term; the fit and the colours are done above
+                est = search_camera(fit.mesh, res.state.input_image, conv, cfg, ctx.renderer, res.state.views)
                 row = {"object": name, "convention": conv.name, "true": round(true_el, 2), "metric": m,
                        "searched_with": est.metric,
                        "found": round(est.elevation, 2), "true_az": round(true_az, 2), "az": round(est.azimuth, 2),
                        "conf": round(est.confidence, 3), "iou": round(est.iou, 3),
                        "s": round(time.time() - t + fit.seconds, 2), "fit_s": round(fit.seconds, 2),
                        "mv_fit_steps": base.mv_fit_steps, "mv_fit_calibration": base.mv_fit_calibration,
-                       "mv_colors": base.mv_colors,
+                       "mv_colors": base.mv_colors, "epipolar_weight": base.epipolar_weight,
+                       "tangency_px": None if est.tangency_px is None else round(est.tangency_px, 2),
                        "faces": res.state.mesh.num_faces, "runner_up": est.runner_up, "notes": est.notes}
                 if conv.azimuth_absolute:
                     row["az_err"] = round(angle_error(est.azimuth, true_az), 2)

@@ -64,7 +64,8 @@ def make_rows(cases, root: Path, ctx: StageContext, conv) -> list:
         fit = search_proxy(res.state.mesh, res.state.views, cfg, ctx.renderer)  # what search_camera searches
         metric = search_metric(cfg.metric, fitted=True)
         est = search_camera(fit.mesh, res.state.input_image, conv,
-                            CameraSearchConfig(metric=metric, mv_fit_steps=0, mv_colors=False), ctx.renderer)
+                            CameraSearchConfig(metric=metric, mv_fit_steps=0, mv_colors=False), ctx.renderer,
+                            res.state.views)  # the views for the epipolar tangency (fit and colours done above)
         cams = make_cameras(conv, [true_el, est.elevation], [true_az, est.azimuth], 1.0, None, 256)
         with torch.no_grad():
             initial = render_rgba(res.state.mesh, cams[0], background=WHITE, renderer=ctx.renderer)[0, ..., :3]

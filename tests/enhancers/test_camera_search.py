@@ -211,3 +211,19 @@ def test_mv_fit_calibration_leaves_a_mesh_that_explains_its_views(elevated):
         growth[steps] = float((fit.mesh.vertices.norm(dim=-1) - radius).mean() / radius.mean())
     assert growth[0] > 0.003, growth  # the stand-in's shrinkage, made up by inflating the mesh
     assert abs(growth[20]) < 0.4 * growth[0], growth
+
+
+def test_epipolar_tangency_undoes_the_bias_of_a_wrong_shape(distorted):
+    # the squeezed, bulged and flattened lion searched as it is (no MV fit): the render distance
+    # alone trades its shape error against the camera; the silhouettes' epipolar tangency with
+    # the MV views knows no mesh
+    state = distorted.state
+    conv = get_convention(state.convention)
+    found = {}
+    for w in (0.0, 1.0):
+        cfg = CameraSearchConfig(metric="mse", mv_fit_steps=0, mv_colors=False, epipolar_weight=w)
+        est = search_camera(state.mesh, state.input_image, conv, cfg, views=state.views)
+        found[w] = est.elevation
+        assert (est.tangency_px is None) == (w == 0.0)
+    assert abs(found[1.0] - 40.0) <= 2.0, found
+    assert abs(found[0.0] - 40.0) > abs(found[1.0] - 40.0), found

@@ -55,6 +55,14 @@ class CameraSearchConfig:
                                         "silhouettes first, so that its smaller outline does not inflate the "
                                         "mesh (0: none)", ge=0)
     mv_fit_laplacian: float = param(2e4, "weight of the mean squared Laplacian of the fit's offset", ge=0)
+    epipolar_weight: float = param(1.0, "weight of the silhouettes' epipolar tangency error against the MV views "
+                                        "(mesh-free: a wrong mesh shape does not bias it) in the search's score, "
+                                        "log(render distance) + weight * log(tangency error); 0: the render "
+                                        "distance alone", ge=0)
+    epipolar_basins: float = param(0.5, "the tangency error takes part in choosing the coarse basin only when it "
+                                        "alone is this confident (1 - its best / second-best basin); below, the "
+                                        "render distance chooses the basin and the tangency refines within it",
+                                   ge=0, le=1)
     ambiguity: float = param(0.1, "warn (and lower the confidence) when the second-best basin's distance "
                                   "is within this fraction of the best's", ge=0, le=1)
     chunk: int = param(16, "candidate renders per batch (memory bound)", ge=1)

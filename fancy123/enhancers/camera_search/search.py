@@ -25,6 +25,7 @@ from ...render import render_rgba
 from ...state import InputError, Mesh, Views
 from .config import CameraSearchConfig
 from .mv_fit import MVFit, fit_to_views
+from .tangency import TangencyScorer
 
 log = logging.getLogger(__name__)
 WHITE = (1.0, 1.0, 1.0)
@@ -40,11 +41,15 @@ class CameraEstimate:
         loss: the search metric at the camera; iou: input-view silhouette IoU there.
         confidence: relative gap (in [0, 1]) between the best and the second-best basin of the
             coarse grid (1 - best / second); near 0 means two cameras explain the input equally.
-        runner_up: (elevation, azimuth, loss) of the second-best basin, or None.
+        runner_up: (elevation, azimuth, score) of the second-best basin (the score: see
+            :class:`CandidateScores`), or None.
         seconds: wall time of the search (the MV fit included).
         mv_fit: (silhouette loss before, after, seconds) of the MV-silhouette fit, None without one;
             ``loss`` and ``iou`` are of the fitted mesh then.
         metric: the metric searched with (what ``auto`` resolved to).
+        tangency_px: RMS epipolar tangency error of the input's silhouette against the MV views'
+            at the camera (input-image pixels, each error capped at ``tangency.TRUNCATE``), None
+            when it took no part (``epipolar_weight`` 0, no views).
     """
 
     elevation: float
@@ -60,6 +65,7 @@ class CameraEstimate:
     notes: list[str] = field(default_factory=list)
     mv_fit: tuple[float, float, float] | None = None
     metric: str = ""
+    tangency_px: float | None = None
 
     def cameras(self, conv: Convention, res: int | tuple[int, int], device=None) -> Cameras:
         """The camera as a one-camera batch rendering at ``res``."""
@@ -176,6 +182,47 @@ def masked_mse(rgb: torch.Tensor, alpha: torch.Tensor, target_rgb: torch.Tensor,
     return rgb_term + (alpha - target_alpha[None]).square().flatten(1).mean(1)
 
 
+class CandidateScores:
+    """The search's score of candidate cameras: ``log(render distance) + w log(tangency error)``
+    (the product of the two, scale-free), or the log of the render distance alone without a
+    tangency scorer. The render distance sees colour (front from back); the tangency error
+    (:mod:`.tangency`) sees the outlines' geometry with no mesh, so a mesh whose shape is off
+    does not pull it. Counts the cameras scored in ``evaluated``."""
+
+    def __init__(self, scorer: ViewScorer, tangency: TangencyScorer | None, weight: float):
+        self.scorer, self.tangency, self.weight = scorer, tangency, weight
+        self.evaluated = 0
+
+    def __call__(self, elevation: np.ndarray, azimuth: np.ndarray, scale: float, fov
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """(score, render distance, IoU, tangency error or None), each (N,) float64."""
+        loss, iou = self.scorer.score(elevation, azimuth, scale, fov)
+        self.evaluated += loss.size
+        score = np.log(np.maximum(loss, 1e-12))
+        if self.tangency is None:
+            return score, loss, iou, None
+        cams = make_cameras(self.scorer.conv, elevation, azimuth, scale, fov, self.scorer.res, "cpu")
+        tan = self.tangency.cost(cams)
+        return score + self.weight * np.log(np.maximum(tan, 1e-12)), loss, iou, tan
+
+
+def _best_basin(grid: np.ndarray, ee: np.ndarray, aa: np.ndarray, search_az: bool
+                ) -> tuple[float, float, float, tuple[float, float, float] | None, float]:
+    """The best basin of a coarse grid of log-scores (elevation x azimuth): its elevation, azimuth
+    and score, the runner-up basin (elevation, azimuth, score) or None, and the confidence
+    ``1 - exp(best - second)`` (1 - the ratio of the distances; the grid's worst value stands in
+    for a missing second basin)."""
+    basins = _basins(grid if search_az else grid[:, 0], wrap_azimuth=True)
+    b0 = basins[0]
+    el0, az0, best = float(ee[b0]), float(aa[b0]), float(grid[b0])
+    runner = None
+    if len(basins) > 1:
+        b1 = basins[1]
+        runner = (float(ee[b1]), float(aa[b1]), float(grid[b1]))
+    second = runner[2] if runner else float(grid.max())
+    return el0, az0, best, runner, float(np.clip(1 - math.exp(min(best - second, 0.0)), 0, 1))
+
+
 def _basins(loss: np.ndarray, wrap_azimuth: bool) -> list[tuple[int, ...]]:
     """Indices of the local minima of a 1D (elevation) or 2D (elevation x azimuth) grid, best first;
     azimuth wraps around when ``wrap_azimuth``."""
@@ -244,32 +291,31 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     if mode == "full" and conv.input_fov_y_deg is not None:
         fovs = [float(f) for f in np.linspace(cfg.fov_range[0], cfg.fov_range[1], cfg.fov_steps)]
     ee, aa = np.meshgrid(elevations, azimuths, indexing="ij")
-    evaluated = 0
+    tangency = None
+    if cfg.epipolar_weight > 0 and has_views:
+        tangency = TangencyScorer(input_image[..., 3], views.images[..., 3], views.cameras)
+        tangency = tangency if tangency.usable else None
+    candidates = CandidateScores(scorer, tangency, cfg.epipolar_weight)
 
     # coarse grid, per field of view
     best = None
     for fov in fovs:
-        loss, iou = scorer.score(ee.ravel(), aa.ravel(), 1.0, fov)
-        evaluated += loss.size
-        grid = loss.reshape(ee.shape)
+        score, loss, iou, tan = candidates(ee.ravel(), aa.ravel(), 1.0, fov)
+        grid = score.reshape(ee.shape)
         if best is None or grid.min() < best[0].min():
-            best = (grid, iou.reshape(ee.shape), fov)
-    grid, grid_iou, fov = best
+            best = (grid, iou.reshape(ee.shape), fov, loss.reshape(ee.shape), None if tan is None else tan.reshape(ee.shape))
+    grid, grid_iou, fov, grid_loss, grid_tan = best
     if float(grid_iou.max()) <= 0:
         raise InputError("camera_search: the input's silhouette overlaps no render of the mesh under any searched "
-                         f"camera ({evaluated} cameras, mode {mode}); is the input image of this object, and "
-                         "recentred like the backbone's input?")
-    basins = _basins(grid if search_az else grid[:, 0], wrap_azimuth=True)
-    b0 = basins[0]
-    el0, az0 = float(ee[b0[0], b0[1]]), float(aa[b0[0], b0[1]])
-    best_loss = float(grid[b0[0], b0[1]])
-    if len(basins) > 1:
-        b1 = basins[1]
-        runner = (float(ee[b1[0], b1[1]]), float(aa[b1[0], b1[1]]), float(grid[b1[0], b1[1]]))
-    else:
-        runner = None
-    second = runner[2] if runner else float(grid.max())
-    confidence = float(np.clip(1 - best_loss / max(second, 1e-12), 0, 1))
+                         f"camera ({candidates.evaluated} cameras, mode {mode}); is the input image of this object, "
+                         "and recentred like the backbone's input?")
+    # the tangency error helps choose the basin only where it alone tells the basins apart (six
+    # views at two elevations: yes; LGM's four at one elevation leave it ambiguous in azimuth)
+    basin_grid = grid
+    if grid_tan is not None and _best_basin(np.log(np.maximum(grid_tan, 1e-12)), ee, aa, search_az)[4] \
+            < cfg.epipolar_basins:
+        basin_grid = np.log(np.maximum(grid_loss, 1e-12))
+    el0, az0, best_score, runner, confidence = _best_basin(basin_grid, ee, aa, search_az)
 
     # fine grid around the best basin
     offs = np.arange(-cfg.fine_span, cfg.fine_span + 1e-9, cfg.fine_step) if cfg.fine_span > 0 else np.zeros(1)
@@ -277,10 +323,11 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     fe, fa = fe.ravel(), fa.ravel()
     keep = np.abs(fe) <= 90
     fe, fa = fe[keep], fa[keep]
-    loss, _ = scorer.score(fe, fa, 1.0, fov)
-    evaluated += loss.size
-    i = int(np.argmin(loss))
+    score, loss, _, tan = candidates(fe, fa, 1.0, fov)
+    i = int(np.argmin(score))
     el0, az0, best_loss = float(fe[i]), float(fa[i]), float(loss[i])
+    tangency_px = None if tan is None else math.sqrt(float(tan[i])) * input_image.shape[0] / 2
+    evaluated = candidates.evaluated
 
     # optional scale search at the found angles
     scale = 1.0
@@ -296,12 +343,13 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     est = CameraEstimate(el0, float((az0 + 180) % 360 - 180), scale, fov if fov is not None else conv.input_fov_y_deg,
                          best_loss, float(iou[0]), confidence, runner, time.perf_counter() - t0, evaluated + 1)
     est.metric = scorer.metric
+    est.tangency_px = tangency_px
     if fit is not None:
         est.mv_fit = (fit.loss_start, fit.loss_best, fit.seconds)
     if runner is not None and confidence < cfg.ambiguity:
         est.notes.append(f"ambiguous: best basin elevation {est.elevation:.1f}, azimuth {est.azimuth:.1f} "
-                         f"({best_loss:.4f}) vs elevation {runner[0]:.1f}, azimuth {runner[1]:.1f} "
-                         f"({runner[2]:.4f}); confidence {confidence:.2f} < {cfg.ambiguity}")
+                         f"(score {best_score:.4f}) vs elevation {runner[0]:.1f}, azimuth {runner[1]:.1f} "
+                         f"(score {runner[2]:.4f}); confidence {confidence:.2f} < {cfg.ambiguity}")
     if est.iou < 0.5:
         est.notes.append(f"poor fit: silhouette IoU {est.iou:.2f} at the best camera; the input camera cannot be "
                          "determined confidently (is the mesh this object, in the backbone's frame?)")
