@@ -84,3 +84,18 @@ def test_pairs_without_two_tangents_are_not_usable(lion_silhouettes, example_obj
     assert not bool(ok[0, 0])
     # no usable pair is no evidence: the worst score there is
     assert scorer.cost(make_cameras(conv, [25.0], [0.0], 1.0, None, 256))[0] == pytest.approx(TRUNCATE ** 2)
+
+
+def test_orthographic_cameras_have_epipoles_at_infinity_and_still_work(example_object):
+    # orthographic views (CRM-like): every epipolar line is parallel, the epipole at infinity
+    mesh = load_gso_object(example_object)
+    ortho = dict(ortho_extent=1.1)
+    views = Cameras.from_orbit([20, -10, 20, -10, 20, -10], [30, 90, 150, 210, 270, 330], 3.0, 256, **ortho)
+    with torch.no_grad():
+        inp = render_rgba(mesh, Cameras.from_orbit([25.0], [0.0], 3.0, 256, **ortho))[0, ..., 3]
+        alpha = render_rgba(mesh, views)[..., 3]
+    scorer = TangencyScorer(inp, alpha, views)
+    els = np.arange(10.0, 40.5, 1.0)
+    cost = scorer.cost(Cameras.from_orbit(els, np.zeros_like(els), 3.0, 256, **ortho))
+    assert abs(els[int(np.argmin(cost))] - 25.0) <= 1.0
+    assert float(cost[els == 19.0][0]) > 10 * float(cost[els == 25.0][0])
