@@ -71,8 +71,8 @@ def main():
     P_in = ndc_matrices(cams)
     tiles = [composite(st.input_image)]
     ImageDraw.Draw(tiles[0]).text((4, 4), f"input, el {true_el:.0f}", fill=(0, 0, 0))
-    for k, outline in enumerate(scorer.view_outlines):
-        P_v = scorer.view_P[k:k + 1].expand(2, -1, -1)
+    for j, (k, outline) in enumerate(zip(scorer.views_used, scorer.view_outlines)):
+        P_v = scorer.view_P[j:j + 1].expand(2, -1, -1)
         Fm = fundamental_matrices(P_in, P_v)
         e_v = (P_v @ _centres(P_in)[..., None])[..., 0]
         e_in = (P_in @ _centres(P_v)[..., None])[..., 0]

@@ -99,3 +99,15 @@ def test_orthographic_cameras_have_epipoles_at_infinity_and_still_work(example_o
     cost = scorer.cost(Cameras.from_orbit(els, np.zeros_like(els), 3.0, 256, **ortho))
     assert abs(els[int(np.argmin(cost))] - 25.0) <= 1.0
     assert float(cost[els == 19.0][0]) > 10 * float(cost[els == 25.0][0])
+
+
+def test_a_view_with_an_empty_silhouette_is_left_out(lion_silhouettes):
+    conv, inp, views, mv = lion_silhouettes
+    broken = views.clone()
+    broken[2] = 0.0  # a blank MV tile
+    scorer = TangencyScorer(inp, broken, mv)
+    assert scorer.usable and scorer.views_used == [0, 1, 3, 4, 5]
+    els = np.arange(19.0, 31.5, 1.0)
+    cost = scorer.cost(make_cameras(conv, els, np.zeros_like(els), 1.0, None, 256))
+    assert abs(els[int(np.argmin(cost))] - 25.0) <= 1.0
+    assert not TangencyScorer(torch.zeros_like(inp), views, mv).usable  # no input outline: no tangency

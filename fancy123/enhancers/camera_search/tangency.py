@@ -112,18 +112,21 @@ def _miss(lines: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
 class TangencyScorer:
     """The epipolar tangency error of candidate input cameras against the backbone's MV views.
 
-    ``input_alpha``: (H, W) alpha of the input image; ``views``: the MV images' cameras and
-    alpha (N_views, H', W'). Outlines are extracted once; each :meth:`errors` call costs a few
-    small matrix products per candidate and view."""
+    ``input_alpha``: (H, W) alpha of the input image; ``view_alpha``: (N_views, H', W') alpha of
+    the MV images, seen by ``view_cameras``. A view with an empty silhouette is left out
+    (``views_used``: the indices kept). Outlines are extracted once; each :meth:`errors` call
+    costs a few small matrix products per candidate and view."""
 
     def __init__(self, input_alpha: torch.Tensor, view_alpha: torch.Tensor, view_cameras: Cameras):
         self.input_outline = silhouette_outline(input_alpha)
-        self.view_outlines = [silhouette_outline(a) for a in view_alpha]
-        self.view_P = ndc_matrices(view_cameras)
-        self.usable = len(self.input_outline) > 0 and all(len(o) > 0 for o in self.view_outlines)
+        outlines = [silhouette_outline(a) for a in view_alpha]
+        self.views_used = [k for k, o in enumerate(outlines) if len(o) > 0]
+        self.view_outlines = [outlines[k] for k in self.views_used]
+        self.view_P = ndc_matrices(view_cameras)[self.views_used]
+        self.usable = len(self.input_outline) > 0 and len(self.views_used) > 0
 
     def errors(self, cams: Cameras) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per candidate input camera (N of ``cams``) and view: the four tangency errors
+        """Per candidate input camera (N of ``cams``) and view used: the four tangency errors
         (N, V, 4) float64 (NDC; both tangents, both directions) and whether the pair is usable
         (N, V) bool."""
         P_in = ndc_matrices(cams)
