@@ -4,11 +4,12 @@ MV views, measured on the outlines alone (no mesh, no texture).
 Where two cameras see an object, a line through the epipole that touches one silhouette maps
 (through the fundamental matrix) to a line that touches the other: both are the image of the same
 plane through the two camera centres, tangent to the object at a frontier point. The error of a
-candidate camera is how far each transferred tangent misses being tangent to the other silhouette,
-summed over both tangents, both directions and every usable view. It depends on the cameras and
-the outlines only, so a backbone mesh whose shape is off (squeezed, flattened, a wrong top) does
-not bias it, which the render distance of :mod:`.search` cannot avoid; it is blind to which
-*basin* is right far from the truth (it is checked near the render search's best basin only).
+candidate camera is the mean squared distance by which each transferred tangent misses being
+tangent to the other silhouette, over both tangents, both directions and every usable view. It
+depends on the cameras and the outlines only, so a backbone mesh whose shape is off (squeezed,
+flattened, a wrong top) does not bias it, which the render distance of :mod:`.search` cannot
+avoid. It does not see colour: a camera and its half-turned twin can explain the outlines alike,
+so :mod:`.search` lets it choose between distant cameras only where it is unambiguous by itself.
 
 A pair is usable when the epipole lies outside both silhouettes (the silhouette spans less than
 ``MAX_SPREAD`` of the pencil of lines through it): nearly opposite cameras see each other's centre
