@@ -20,8 +20,7 @@ from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
 from fancy123.conventions import get_convention
 from fancy123.enhancers.camera_search.search import make_cameras
-from fancy123.enhancers.camera_search.tangency import (TangencyScorer, _centres, _tangents, fundamental_matrices,
-                                                       ndc_matrices)
+from fancy123.enhancers.camera_search.tangency import TangencyScorer
 from fancy123.eval.protocol import camera_elevation
 from fancy123.render import default_renderer
 
@@ -68,22 +67,15 @@ def main():
     scorer = TangencyScorer(st.input_image[..., 3], st.views.images[..., 3], st.views.cameras)
     cams = make_cameras(conv, [true_el, true_el + args.off], [0.0, 0.0], 1.0, None, TILE)
     cost = scorer.cost(cams)
-    P_in = ndc_matrices(cams)
     tiles = [composite(st.input_image)]
     ImageDraw.Draw(tiles[0]).text((4, 4), f"input, el {true_el:.0f}", fill=(0, 0, 0))
-    for j, (k, outline) in enumerate(zip(scorer.views_used, scorer.view_outlines)):
-        P_v = scorer.view_P[j:j + 1].expand(2, -1, -1)
-        Fm = fundamental_matrices(P_in, P_v)
-        e_v = (P_v @ _centres(P_in)[..., None])[..., 0]
-        e_in = (P_in @ _centres(P_v)[..., None])[..., 0]
-        t_in, _ = _tangents(scorer.input_outline, e_in)
-        t_v, _ = _tangents(outline, e_v)
+    for k, Fm, t_in, t_v, _ in scorer.pairs(cams):
         tile = composite(st.views.images[k])
         draw = ImageDraw.Draw(tile)
-        for p in t_v[0]:  # the view's own tangents (from the true camera's epipole)
-            draw_line(draw, torch.linalg.cross(F_normalise(e_v[0]), torch.cat([p, p.new_ones(1)]), dim=0), TILE,
-                      (40, 90, 230), 1)
-        for j, colour in ((1, (220, 30, 30)), (0, (20, 170, 60))):
+        e_v = torch.linalg.svd(Fm[0]).U[:, -1]  # the view's epipole (true camera): e_v^T F = 0
+        for p in t_v[0]:  # the view's own tangents, through that epipole
+            draw_line(draw, torch.linalg.cross(e_v, torch.cat([p, p.new_ones(1)]), dim=0), TILE, (40, 90, 230), 1)
+        for j, colour in ((1, (220, 30, 30)), (0, (20, 170, 60))):  # the input's tangents, transferred
             for p in t_in[j]:
                 draw_line(draw, Fm[j] @ torch.cat([p, p.new_ones(1)]), TILE, colour)
         draw.text((4, 4), f"view {k}", fill=(0, 0, 0))
@@ -98,10 +90,6 @@ def main():
         fill=(0, 0, 0))
     grid.save(args.out)
     print("wrote", args.out, "cost", cost)
-
-
-def F_normalise(v):
-    return v / v.norm()
 
 
 if __name__ == "__main__":

@@ -182,6 +182,11 @@ def masked_mse(rgb: torch.Tensor, alpha: torch.Tensor, target_rgb: torch.Tensor,
     return rgb_term + (alpha - target_alpha[None]).square().flatten(1).mean(1)
 
 
+def _log(x: np.ndarray) -> np.ndarray:
+    """log of distances, floored (a perfect match would be log 0)."""
+    return np.log(np.maximum(x, 1e-12))
+
+
 class CandidateScores:
     """The search's score of candidate cameras: ``log(render distance) + w log(tangency error)``
     (the product of the two, scale-free), or the log of the render distance alone without a
@@ -198,12 +203,12 @@ class CandidateScores:
         """(score, render distance, IoU, tangency error or None), each (N,) float64."""
         loss, iou = self.scorer.score(elevation, azimuth, scale, fov)
         self.evaluated += loss.size
-        score = np.log(np.maximum(loss, 1e-12))
+        score = _log(loss)
         if self.tangency is None:
             return score, loss, iou, None
         cams = make_cameras(self.scorer.conv, elevation, azimuth, scale, fov, self.scorer.res, "cpu")
         tan = self.tangency.cost(cams)
-        return score + self.weight * np.log(np.maximum(tan, 1e-12)), loss, iou, tan
+        return score + self.weight * _log(tan), loss, iou, tan
 
 
 def _best_basin(grid: np.ndarray, ee: np.ndarray, aa: np.ndarray, search_az: bool
@@ -303,7 +308,8 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
         score, loss, iou, tan = candidates(ee.ravel(), aa.ravel(), 1.0, fov)
         grid = score.reshape(ee.shape)
         if best is None or grid.min() < best[0].min():
-            best = (grid, iou.reshape(ee.shape), fov, loss.reshape(ee.shape), None if tan is None else tan.reshape(ee.shape))
+            best = (grid, iou.reshape(ee.shape), fov, loss.reshape(ee.shape),
+                    None if tan is None else tan.reshape(ee.shape))
     grid, grid_iou, fov, grid_loss, grid_tan = best
     if float(grid_iou.max()) <= 0:
         raise InputError("camera_search: the input's silhouette overlaps no render of the mesh under any searched "
@@ -312,9 +318,9 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     # the tangency error helps choose the basin only where it alone tells the basins apart (six
     # views at two elevations: yes; LGM's four at one elevation leave it ambiguous in azimuth)
     basin_grid = grid
-    if grid_tan is not None and _best_basin(np.log(np.maximum(grid_tan, 1e-12)), ee, aa, search_az)[4] \
+    if grid_tan is not None and _best_basin(_log(grid_tan), ee, aa, search_az)[4] \
             < cfg.epipolar_basins:
-        basin_grid = np.log(np.maximum(grid_loss, 1e-12))
+        basin_grid = _log(grid_loss)
     el0, az0, best_score, runner, confidence = _best_basin(basin_grid, ee, aa, search_az)
 
     # fine grid around the best basin

@@ -72,11 +72,17 @@ def _skew(v: torch.Tensor) -> torch.Tensor:
                         torch.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
+def _fundamental(P1: torch.Tensor, C1: torch.Tensor, P1_pinv: torch.Tensor, P2: torch.Tensor) -> torch.Tensor:
+    """``[P2 C1]_x P2 P1^+`` (N, 3, 3) from cameras P1 (N, 3, 4), their centres C1 (N, 4) and
+    pseudo-inverses (N, 4, 3), and cameras P2 (N or 1, 3, 4)."""
+    e2 = (P2 @ C1[..., None])[..., 0]
+    return _skew(e2) @ P2 @ P1_pinv
+
+
 def fundamental_matrices(P1: torch.Tensor, P2: torch.Tensor) -> torch.Tensor:
     """(N, 3, 3) with ``x2^T F x1 = 0`` for cameras (N, 3, 4) (the general form
     ``[P2 C1]_x P2 P1^+``, valid for orthographic cameras too)."""
-    e2 = (P2 @ _centres(P1)[..., None])[..., 0]
-    return _skew(e2) @ P2 @ torch.linalg.pinv(P1)
+    return _fundamental(P1, _centres(P1), torch.linalg.pinv(P1), P2)
 
 
 def _pencil_angles(points: torch.Tensor, epipole: torch.Tensor, centroid: torch.Tensor) -> torch.Tensor:
@@ -124,36 +130,45 @@ class TangencyScorer:
         self.views_used = [k for k, o in enumerate(outlines) if len(o) > 0]
         self.view_outlines = [outlines[k] for k in self.views_used]
         self.view_P = ndc_matrices(view_cameras)[self.views_used]
+        self.view_C = _centres(self.view_P) if self.views_used else self.view_P.new_zeros(0, 4)
         self.usable = len(self.input_outline) > 0 and len(self.views_used) > 0
+
+    def pairs(self, cams: Cameras):
+        """Per view used, for candidate input cameras ``cams`` (N): the view's index, the fundamental
+        matrices F (N, 3, 3) with ``x_view^T F x_in = 0``, the input's two tangent points (N, 2, 2)
+        and the view's (N, 2, 2), and whether both exist (N,) bool. The candidates' centres and
+        pseudo-inverses are computed once for all views, the views' centres once per scorer."""
+        P_in = ndc_matrices(cams)
+        C_in, pinv_in = _centres(P_in), torch.linalg.pinv(P_in)
+        for j, outline in enumerate(self.view_outlines):
+            P_v = self.view_P[j:j + 1]
+            Fm = _fundamental(P_in, C_in, pinv_in, P_v)
+            e_in = P_in @ self.view_C[j]                      # the view's centre in the input (N, 3)
+            e_v = (P_v @ C_in[..., None])[..., 0]             # the input's centre in the view (N, 3)
+            t_in, ok_in = _tangents(self.input_outline, e_in)
+            t_v, ok_v = _tangents(outline, e_v)
+            yield self.views_used[j], Fm, t_in, t_v, ok_in & ok_v
 
     def errors(self, cams: Cameras) -> tuple[torch.Tensor, torch.Tensor]:
         """Per candidate input camera (N of ``cams``) and view used: the four tangency errors
         (N, V, 4) float64 (NDC; both tangents, both directions) and whether the pair is usable
         (N, V) bool."""
-        P_in = ndc_matrices(cams)
         errs, ok = [], []
-        for k, outline in enumerate(self.view_outlines):
-            P_v = self.view_P[k:k + 1].expand(len(P_in), -1, -1)
-            Fm = fundamental_matrices(P_in, P_v)                  # x_view^T F x_in = 0
-            e_in = (P_in @ _centres(P_v)[..., None])[..., 0]       # the view's centre in the input
-            e_v = (P_v @ _centres(P_in)[..., None])[..., 0]        # the input's centre in the view
-            t_in, ok_in = _tangents(self.input_outline, e_in)
-            t_v, ok_v = _tangents(outline, e_v)
+        for j, (_, Fm, t_in, t_v, ok_pair) in enumerate(self.pairs(cams)):
             ones = torch.ones_like(t_in[..., :1])
-            to_view = (torch.cat([t_in, ones], -1) @ Fm.transpose(1, 2))    # lines F x_in, (N, 2, 3)
-            to_input = (torch.cat([t_v, ones], -1) @ Fm)                    # lines F^T x_view
-            errs.append(torch.cat([_miss(to_view, outline), _miss(to_input, self.input_outline)], -1))
-            ok.append(ok_in & ok_v)
+            to_view = torch.cat([t_in, ones], -1) @ Fm.transpose(1, 2)    # lines F x_in, (N, 2, 3)
+            to_input = torch.cat([t_v, ones], -1) @ Fm                    # lines F^T x_view
+            errs.append(torch.cat([_miss(to_view, self.view_outlines[j]), _miss(to_input, self.input_outline)], -1))
+            ok.append(ok_pair)
         return torch.stack(errs, 1), torch.stack(ok, 1)
 
-    def cost(self, cams: Cameras, usable: torch.Tensor | None = None) -> np.ndarray:
-        """(N,) mean truncated squared tangency error over the usable pairs; ``usable`` (V,) fixes
-        which views count (so that all candidates of a grid are scored on the same terms). A
+    def cost(self, cams: Cameras) -> np.ndarray:
+        """(N,) mean truncated squared tangency error over each candidate's usable pairs. A
         candidate with no usable pair scores the cap, ``TRUNCATE ** 2``: no evidence for it."""
         err, ok = self.errors(cams)
-        mask = ok if usable is None else usable[None].expand_as(ok)
         sq = err.clamp_max(TRUNCATE).square()
-        w = mask[..., None].double().expand_as(sq)
-        total = (sq * w).sum((1, 2)) / w.sum((1, 2)).clamp_min(1)
-        total[w.sum((1, 2)) == 0] = TRUNCATE ** 2
+        w = ok[..., None].double().expand_as(sq)
+        terms = w.sum((1, 2))
+        total = (sq * w).sum((1, 2)) / terms.clamp_min(1)
+        total[terms == 0] = TRUNCATE ** 2
         return total.numpy()
