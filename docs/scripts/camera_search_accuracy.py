@@ -78,6 +78,40 @@ def equivalence(gt, input_image, conv, found: tuple[float, float], true: tuple[f
             "equivalent": bool(d[0] <= d[1:].min())}
 
 
+def axis_symmetry(gt, mesh, input_image, conv, found: tuple[float, float], true: tuple[float, float], res: int,
+                  renderer) -> dict:
+    """The issue's reading of "symmetric about its axis", in two parts, each against the input at ``res``:
+
+    * ``shape_symmetric``: the ground truth's outline at the found camera overlaps the input's
+      (silhouette IoU) at least as well as its outline at the best camera TOLERANCE off the truth,
+      so the shape alone cannot tell the found camera from the true one (a pot turned about its axis);
+    * ``mesh_found_le_true``: the backbone's mesh (what the search is given) rendered at the found
+      camera matches the input (LPIPS-Alex) at least as well as rendered at the true camera.
+
+    ``symmetric_found`` when both hold."""
+    from fancy123.metrics.lpips import get_lpips
+
+    lp = get_lpips("alex", device=gt.vertices.device)
+    target, target_alpha = target_images(input_image, res)
+    el, az = true
+    cands = [found, (el + TOLERANCE, az), (el - TOLERANCE, az), (el, az + TOLERANCE), (el, az - TOLERANCE)]
+    cams = make_cameras(conv, [c[0] for c in cands], [c[1] for c in cands], 1.0, None, res, gt.vertices.device)
+    with torch.no_grad():
+        a = render_rgba(gt, cams, background=WHITE, renderer=renderer)[..., 3] > 0.5
+        b = (target_alpha > 0.5)[None]
+        iou = ((a & b).flatten(1).sum(1) / (a | b).flatten(1).sum(1).clamp_min(1)).cpu().numpy().astype(np.float64)
+        two = make_cameras(conv, [found[0], el], [found[1], az], 1.0, None, res, gt.vertices.device)
+        rgb = render_rgba(mesh, two, background=WHITE, renderer=renderer)[..., :3]
+        d = lp(rgb.permute(0, 3, 1, 2) * 2 - 1, (target.permute(2, 0, 1)[None] * 2 - 1).expand(2, -1, -1, -1))
+    d = d.cpu().numpy().astype(np.float64)
+    shape = bool(iou[0] >= iou[1:].max())
+    mesh_ok = bool(d[0] <= d[1])
+    return {"gt_iou_found": round(float(iou[0]), 4), "gt_iou_off": round(float(iou[1:].max()), 4),
+            "shape_symmetric": shape, "lpips_mesh_found": round(float(d[0]), 4),
+            "lpips_mesh_true": round(float(d[1]), 4), "mesh_found_le_true": mesh_ok,
+            "symmetric_found": shape and mesh_ok}
+
+
 @contextlib.contextmanager
 def shared_across_elevations():
     """Compute the parts of the simulated backbone that do not depend on the input elevation
@@ -135,12 +169,14 @@ def angle_error(a: float, b: float) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("objects", help="comma-separated object folder names under $FANCY123_GSO_ROOT (shared/gso)")
-    ap.add_argument("elevations", help="comma-separated backbone.input_elevation values (degrees)")
-    ap.add_argument("metrics", help="comma-separated camera_search metrics")
+    ap.add_argument("objects", nargs="?", help="comma-separated object folder names under $FANCY123_GSO_ROOT (shared/gso)")
+    ap.add_argument("elevations", nargs="?", help="comma-separated backbone.input_elevation values (degrees)")
+    ap.add_argument("metrics", nargs="?", help="comma-separated camera_search metrics")
     ap.add_argument("extra", nargs="?", default="{}", help="JSON of further CameraSearchConfig settings")
     ap.add_argument("--convention", default="instantmesh", help="backbone.convention of the simulated backbone")
     ap.add_argument("--azimuth", type=float, default=None, help="backbone.input_azimuth (default: the backbone's)")
+    ap.add_argument("--rescore", metavar="JSONL", help="recompute the found-or-not checks of the rows of an earlier "
+                                                       "run (its backbone runs again; no search) and print them")
     # a leading negative elevation ("-10,0,20,40") is a value, not an option
     args = ap.parse_args([" " + a if re.match(r"-\d", a) else a for a in sys.argv[1:]])
     torch.set_num_threads(1)
@@ -149,7 +185,27 @@ def main() -> None:
     extra = json.loads(args.extra)
     local = [LGM] if args.convention == "lgm" and "lgm" not in convention_names() else []
     with registered_conventions(*local), shared_across_elevations():
-        run(args, root, ctx, get_convention(args.convention), extra)
+        if args.rescore:
+            rescore(Path(args.rescore), root, ctx)
+        else:
+            run(args, root, ctx, get_convention(args.convention), extra)
+
+
+def rescore(path: Path, root: Path, ctx: StageContext) -> None:
+    """The rows of an earlier run with :func:`equivalence` and :func:`axis_symmetry` recomputed at
+    their found angles (absolute-azimuth rows only; others are printed as they are)."""
+    for line in path.read_text().splitlines():
+        row = json.loads(line)
+        conv = get_convention(row["convention"])
+        if conv.azimuth_absolute:
+            bcfg = {"input_elevation": row["true"], "object": str(root / row["object"]), "convention": conv.name,
+                    "input_azimuth": row["true_az"]}
+            res = simulated_backbone(bcfg, ctx)
+            at = ((row["found"], row["az"]), (row["true"], row["true_az"]),
+                  min(CameraSearchConfig().res, res.state.input_image.shape[0]))
+            row.update(equivalence(res.ground_truth, res.state.input_image, conv, *at, ctx.renderer))
+            row.update(axis_symmetry(res.ground_truth, res.state.mesh, res.state.input_image, conv, *at, ctx.renderer))
+        print(json.dumps(row), flush=True)
 
 
 def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
@@ -178,13 +234,15 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
                        "s": round(time.time() - t + fit.seconds, 2), "fit_s": round(fit.seconds, 2),
                        "mv_fit_steps": base.mv_fit_steps, "mv_fit_calibration": base.mv_fit_calibration,
                        "mv_colors": base.mv_colors, "epipolar_weight": base.epipolar_weight,
-                       "tangency_px": None if est.tangency_px is None else round(est.tangency_px, 2),
+                       "outline_term": est.outline_term, "epipolar_floor": base.epipolar_floor,
+                       "outline_px": None if est.outline_px is None else round(est.outline_px, 2),
                        "faces": res.state.mesh.num_faces, "runner_up": est.runner_up, "notes": est.notes}
                 if conv.azimuth_absolute:
                     row["az_err"] = round(angle_error(est.azimuth, true_az), 2)
-                    row.update(equivalence(res.ground_truth, res.state.input_image, conv, (est.elevation, est.azimuth),
-                                           (true_el, true_az), min(cfg.res, res.state.input_image.shape[0]),
-                                           ctx.renderer))
+                    at = ((est.elevation, est.azimuth), (true_el, true_az), min(cfg.res, res.state.input_image.shape[0]))
+                    row.update(equivalence(res.ground_truth, res.state.input_image, conv, *at, ctx.renderer))
+                    row.update(axis_symmetry(res.ground_truth, res.state.mesh, res.state.input_image, conv, *at,
+                                             ctx.renderer))
                 print(json.dumps(row), flush=True)
 
 

@@ -224,6 +224,6 @@ def test_epipolar_tangency_undoes_the_bias_of_a_wrong_shape(distorted):
         cfg = CameraSearchConfig(metric="mse", mv_fit_steps=0, mv_colors=False, epipolar_weight=w)
         est = search_camera(state.mesh, state.input_image, conv, cfg, views=state.views)
         found[w] = est.elevation
-        assert (est.tangency_px is None) == (w == 0.0)
+        assert (est.outline_px is None) == (w == 0.0)
     assert abs(found[1.0] - 40.0) <= 2.0, found
     assert abs(found[0.0] - 40.0) > abs(found[1.0] - 40.0), found

@@ -111,3 +111,18 @@ def test_a_view_with_an_empty_silhouette_is_left_out(lion_silhouettes):
     cost = scorer.cost(make_cameras(conv, els, np.zeros_like(els), 1.0, None, 256))
     assert abs(els[int(np.argmin(cost))] - 25.0) <= 1.0
     assert not TangencyScorer(torch.zeros_like(inp), views, mv).usable  # no input outline: no tangency
+
+
+def test_mutual_cost_measures_the_views_misalignment(lion_silhouettes):
+    from fancy123.enhancers.camera_search.tangency import mutual_cost
+
+    _, _, views, mv = lion_silhouettes
+    clean = mutual_cost(views, mv)
+    assert clean ** 0.5 * 160 < 1.0  # under a pixel of the 320 px views at their true cameras
+    # two views painted a few pixels off: the level rises with the misalignment
+    moved = views.clone()
+    moved[1] = torch.roll(views[1], shifts=(4, -3), dims=(0, 1))
+    moved[4] = torch.roll(views[4], shifts=(-3, 4), dims=(0, 1))
+    shifted = mutual_cost(moved, mv)
+    assert shifted > 4 * clean and shifted ** 0.5 * 160 > 1.0
+    assert np.isnan(mutual_cost(views[:1], mv[:1]))  # one view has no pair

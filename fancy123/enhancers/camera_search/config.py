@@ -7,6 +7,7 @@ from ...config import param
 
 MODES = ("auto", "elevation", "elevation_azimuth", "full")
 METRICS = ("auto", "lpips_alex", "lpips_vgg", "mse")
+OUTLINE_TERMS = ("auto", "tangency", "coherence")
 
 
 @dataclass
@@ -55,14 +56,20 @@ class CameraSearchConfig:
                                         "silhouettes first, so that its smaller outline does not inflate the "
                                         "mesh (0: none)", ge=0)
     mv_fit_laplacian: float = param(2e4, "weight of the mean squared Laplacian of the fit's offset", ge=0)
-    epipolar_weight: float = param(1.0, "weight of the silhouettes' epipolar tangency error against the MV views "
-                                        "(mesh-free: a wrong mesh shape does not bias it) in the search's score, "
-                                        "log(render distance) + weight * log(tangency error); 0: the render "
-                                        "distance alone", ge=0)
+    outline_term: str = param("auto", "mesh-free outline consistency with the MV views in the score: tangency "
+                                      "(epipolar tangency at the frontier points, fast), coherence (every outline "
+                                      "point through the visual hull), or auto (coherence in modes that search the "
+                                      "azimuth, tangency in elevation mode; docs/fidelity.md)", choices=OUTLINE_TERMS)
+    epipolar_weight: float = param(1.0, "weight of the outline term (mesh-free: a wrong mesh shape does not bias "
+                                        "it) in the search's score, log(render distance) + weight * log(outline "
+                                        "error + floor); 0: the render distance alone", ge=0)
     epipolar_basins: float = param(0.5, "the tangency error takes part in choosing the coarse basin only when it "
                                         "alone is this confident (1 - its best / second-best basin); below, the "
-                                        "render distance chooses the basin and the tangency refines within it",
-                                   ge=0, le=1)
+                                        "render distance chooses the basin and the tangency refines within it (the "
+                                        "coherence always takes part)", ge=0, le=1)
+    epipolar_floor: float = param(1.0, "noise level added to the outline error before its log, as a multiple of "
+                                       "half the MV views' own error against each other at their known cameras "
+                                       "(their misalignment): differences below it tell nothing (0: none)", ge=0)
     ambiguity: float = param(0.1, "warn (and lower the confidence) when the second-best basin's distance "
                                   "is within this fraction of the best's", ge=0, le=1)
     chunk: int = param(16, "candidate renders per batch (memory bound)", ge=1)

@@ -2,7 +2,7 @@
 
 It sets ``state.input_camera`` (one camera at the input image's size) and the diagnostics
 ``input_elevation_found``, ``input_azimuth_found`` (degrees), ``input_camera_confidence``,
-``input_camera_iou`` and, with MV views, ``input_camera_tangency_px`` (they become
+``input_camera_iou`` and, with MV views, ``input_camera_outline_px`` (they become
 ``per_object.csv`` columns); the full estimate stays in
 ``state.artifacts["camera_estimate"]`` for the report. The mesh is not changed.
 """
@@ -42,9 +42,9 @@ def find_input_camera(state: State, cfg: CameraSearchConfig | Mapping | None, ct
     if est.mv_fit is not None:
         log.info("camera_search: mesh fitted to the %d MV silhouettes first (loss %.4g -> %.4g, %.1f s)",
                  len(state.views), *est.mv_fit)
-    if est.tangency_px is not None:
-        log.info("camera_search: the input's silhouette agrees with the %d MV views' to %.1f px RMS (epipolar "
-                 "tangency)", len(state.views), est.tangency_px)
+    if est.outline_px is not None:
+        log.info("camera_search: the input's silhouette agrees with the %d MV views' to %.1f px RMS (%s)",
+                 len(state.views), est.outline_px, est.outline_term)
     for note in est.notes:
         log.warning("camera_search: %s", note)
     state.input_camera = est.cameras(conv, tuple(state.input_image.shape[:2]), state.device)
@@ -52,8 +52,8 @@ def find_input_camera(state: State, cfg: CameraSearchConfig | Mapping | None, ct
     state.artifacts["input_azimuth_found"] = est.azimuth
     state.artifacts["input_camera_confidence"] = est.confidence
     state.artifacts["input_camera_iou"] = est.iou
-    if est.tangency_px is not None:
-        state.artifacts["input_camera_tangency_px"] = est.tangency_px
+    if est.outline_px is not None:
+        state.artifacts["input_camera_outline_px"] = est.outline_px
     state.artifacts["camera_estimate"] = est
     return est
 

@@ -23,9 +23,9 @@ from ...cameras import Cameras
 from ...conventions import Convention
 from ...render import render_rgba
 from ...state import InputError, Mesh, Views
+from . import coherence, tangency
 from .config import CameraSearchConfig
-from .mv_fit import MVFit, fit_to_views
-from .tangency import TangencyScorer
+from .mv_fit import MVFit, filled_alpha, fit_to_views
 
 log = logging.getLogger(__name__)
 WHITE = (1.0, 1.0, 1.0)
@@ -47,9 +47,10 @@ class CameraEstimate:
         mv_fit: (silhouette loss before, after, seconds) of the MV-silhouette fit, None without one;
             ``loss`` and ``iou`` are of the fitted mesh then.
         metric: the metric searched with (what ``auto`` resolved to).
-        tangency_px: RMS epipolar tangency error of the input's silhouette against the MV views'
-            at the camera (input-image pixels, each error capped at ``tangency.TRUNCATE``), None
-            when it took no part (``epipolar_weight`` 0, no views).
+        outline_px: RMS outline error of the input's silhouette against the MV views' at the
+            camera (input-image pixels, each error capped at ``tangency.TRUNCATE``; ``outline_term``
+            says which error: ``tangency`` or ``coherence``), None when it took no part
+            (``epipolar_weight`` 0, no views).
     """
 
     elevation: float
@@ -65,7 +66,8 @@ class CameraEstimate:
     notes: list[str] = field(default_factory=list)
     mv_fit: tuple[float, float, float] | None = None
     metric: str = ""
-    tangency_px: float | None = None
+    outline_px: float | None = None
+    outline_term: str = ""
 
     def cameras(self, conv: Convention, res: int | tuple[int, int], device=None) -> Cameras:
         """The camera as a one-camera batch rendering at ``res``."""
@@ -100,6 +102,7 @@ class ViewScorer:
         self.mesh, self.conv, self.cfg, self.renderer = mesh, conv, cfg, renderer
         self.res = min(cfg.res, h)
         self.target_rgb, self.target_alpha = target_images(input_image.to(mesh.device), self.res)
+        self.input_alpha = input_image[..., 3]  # full size, for the tangency's outline
         if float(self.target_alpha.sum()) <= 0:
             raise InputError("camera_search: the input image's alpha is empty (no object to match); "
                              "give an RGBA picture with the object opaque, or input_background_removal=rembg")
@@ -188,27 +191,30 @@ def _log(x: np.ndarray) -> np.ndarray:
 
 
 class CandidateScores:
-    """The search's score of candidate cameras: ``log(render distance) + w log(tangency error)``
-    (the product of the two, scale-free), or the log of the render distance alone without a
-    tangency scorer. The render distance sees colour (front from back); the tangency error
-    (:mod:`.tangency`) sees the outlines' geometry with no mesh, so a mesh whose shape is off
-    does not pull it. Counts the cameras scored in ``evaluated``."""
+    """The search's score of candidate cameras: ``log(render distance) + w log(outline error +
+    floor)`` (the product of the two, scale-free), or the log of the render distance alone without
+    an outline scorer. The render distance sees colour (front from back); the outline error (the
+    epipolar tangency of :mod:`.tangency` or the coherence of :mod:`.coherence`) sees the
+    outlines' geometry with no mesh, so a mesh whose shape is off does not pull it. ``floor`` is
+    the error that the views' own misalignment makes at the true camera (half their error against
+    each other): below it, a lower error is luck, and the render distance decides. Counts the
+    cameras scored in ``evaluated``."""
 
-    def __init__(self, scorer: ViewScorer, tangency: TangencyScorer | None, weight: float):
-        self.scorer, self.tangency, self.weight = scorer, tangency, weight
+    def __init__(self, scorer: ViewScorer, outline, weight: float, floor: float = 0.0):
+        self.scorer, self.outline, self.weight, self.floor = scorer, outline, weight, floor
         self.evaluated = 0
 
     def __call__(self, elevation: np.ndarray, azimuth: np.ndarray, scale: float, fov
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """(score, render distance, IoU, tangency error or None), each (N,) float64."""
+        """(score, render distance, IoU, outline error or None), each (N,) float64."""
         loss, iou = self.scorer.score(elevation, azimuth, scale, fov)
         self.evaluated += loss.size
         score = _log(loss)
-        if self.tangency is None:
+        if self.outline is None:
             return score, loss, iou, None
         cams = make_cameras(self.scorer.conv, elevation, azimuth, scale, fov, self.scorer.res, "cpu")
-        tan = self.tangency.cost(cams)
-        return score + self.weight * _log(tan), loss, iou, tan
+        tan = self.outline.cost(cams)
+        return score + self.weight * _log(tan + self.floor), loss, iou, tan
 
 
 def _best_basin(grid: np.ndarray, ee: np.ndarray, aa: np.ndarray, search_az: bool
@@ -267,6 +273,25 @@ def search_proxy(mesh: Mesh, views: Views, cfg: CameraSearchConfig, renderer=Non
     return fit
 
 
+def outline_scorer(term: str, scorer: ViewScorer, views: Views, cfg: CameraSearchConfig):
+    """The outline term's scorer (``term``: tangency or coherence) against the MV views and its
+    noise floor (``cfg.epipolar_floor`` times half the views' own error against each other), or
+    (None, 0) when the input or the views have no silhouette."""
+    alpha = views.images[..., 3]
+    if term == "tangency":
+        out = tangency.TangencyScorer(scorer.input_alpha, alpha, views.cameras)
+        noise = tangency.mutual_cost(alpha, views.cameras) if cfg.epipolar_floor > 0 else 0.0
+    else:
+        # holes filled (a hole would carve the hull); rays across a sphere holding the mesh
+        alpha = filled_alpha(alpha.float(), int(alpha.shape[1]))
+        radius = 1.3 * float(scorer.mesh.vertices.detach().norm(dim=-1).max())
+        out = coherence.CoherenceScorer(scorer.target_alpha.cpu(), alpha.cpu(), views.cameras, radius)
+        noise = coherence.mutual_cost(alpha.cpu(), views.cameras, radius) if cfg.epipolar_floor > 0 else 0.0
+    if not out.usable:
+        return None, 0.0
+    return out, (cfg.epipolar_floor * noise / 2 if math.isfinite(noise) else 0.0)
+
+
 def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: CameraSearchConfig,
                   renderer=None, views: Views | None = None) -> CameraEstimate:
     """Find the input image's camera for ``mesh`` (in the backbone's frame).
@@ -296,11 +321,10 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     if mode == "full" and conv.input_fov_y_deg is not None:
         fovs = [float(f) for f in np.linspace(cfg.fov_range[0], cfg.fov_range[1], cfg.fov_steps)]
     ee, aa = np.meshgrid(elevations, azimuths, indexing="ij")
-    tangency = None
-    if cfg.epipolar_weight > 0 and has_views:
-        tangency = TangencyScorer(input_image[..., 3], views.images[..., 3], views.cameras)
-        tangency = tangency if tangency.usable else None
-    candidates = CandidateScores(scorer, tangency, cfg.epipolar_weight)
+    term = cfg.outline_term if cfg.outline_term != "auto" else ("coherence" if search_az else "tangency")
+    outline, floor = (outline_scorer(term, scorer, views, cfg) if cfg.epipolar_weight > 0 and has_views
+                      else (None, 0.0))
+    candidates = CandidateScores(scorer, outline, cfg.epipolar_weight, floor)
 
     # coarse grid, per field of view
     best = None
@@ -318,8 +342,8 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     # the tangency error helps choose the basin only where it alone tells the basins apart (six
     # views at two elevations: yes; LGM's four at one elevation leave it ambiguous in azimuth)
     basin_grid = grid
-    if grid_tan is not None and _best_basin(_log(grid_tan), ee, aa, search_az)[4] \
-            < cfg.epipolar_basins:
+    if grid_tan is not None and term == "tangency" and \
+            _best_basin(_log(grid_tan + floor), ee, aa, search_az)[4] < cfg.epipolar_basins:
         basin_grid = _log(grid_loss)
     el0, az0, best_score, runner, confidence = _best_basin(basin_grid, ee, aa, search_az)
 
@@ -332,7 +356,7 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     score, loss, _, tan = candidates(fe, fa, 1.0, fov)
     i = int(np.argmin(score))
     el0, az0, best_loss = float(fe[i]), float(fa[i]), float(loss[i])
-    tangency_px = None if tan is None else math.sqrt(float(tan[i])) * input_image.shape[0] / 2
+    outline_px = None if tan is None else math.sqrt(float(tan[i])) * input_image.shape[0] / 2
     evaluated = candidates.evaluated
 
     # optional scale search at the found angles
@@ -349,7 +373,8 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     est = CameraEstimate(el0, float((az0 + 180) % 360 - 180), scale, fov if fov is not None else conv.input_fov_y_deg,
                          best_loss, float(iou[0]), confidence, runner, time.perf_counter() - t0, evaluated + 1)
     est.metric = scorer.metric
-    est.tangency_px = tangency_px
+    est.outline_px = outline_px
+    est.outline_term = term if outline is not None else ""
     if fit is not None:
         est.mv_fit = (fit.loss_start, fit.loss_best, fit.seconds)
     if runner is not None and confidence < cfg.ambiguity:

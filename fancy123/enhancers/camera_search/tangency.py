@@ -172,3 +172,23 @@ class TangencyScorer:
         total = (sq * w).sum((1, 2)) / terms.clamp_min(1)
         total[terms == 0] = TRUNCATE ** 2
         return total.numpy()
+
+
+def mutual_cost(view_alpha: torch.Tensor, view_cameras: Cameras) -> float:
+    """The MV views' own tangency error: the mean over views of :meth:`TangencyScorer.cost` of each
+    view, at its known camera, against the others (NaN when no view has a usable pair).
+
+    With the cameras right, what is left is the views' misalignment and outline noise, in two
+    silhouettes at once; half of it is the level below which an input camera's error (one noisy
+    silhouette, the input's being clean) tells nothing."""
+    costs = []
+    for k in range(len(view_alpha)):
+        others = [j for j in range(len(view_alpha)) if j != k]
+        scorer = TangencyScorer(view_alpha[k], view_alpha[others], view_cameras[others])
+        if not scorer.usable:
+            continue
+        err, ok = scorer.errors(view_cameras[[k]])
+        if bool(ok.any()):
+            costs.append(float(scorer.cost(view_cameras[[k]])[0]))
+    return float(np.mean(costs)) if costs else math.nan
+
