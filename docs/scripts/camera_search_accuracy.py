@@ -59,20 +59,26 @@ LGM = Convention(name="lgm", elevations=(0, 0, 0, 0), azimuths=(0, 90, 180, 270)
 TOLERANCE = 3.0  # degrees: the azimuth target's tolerance, also the reference of the equivalence check
 
 
+def _against_input(gt, input_image, conv, found: tuple[float, float], true: tuple[float, float], res: int):
+    """LPIPS-Alex, the input's (res, res, 3) RGB on white and (res, res) alpha, and five cameras:
+    the found one, then the four TOLERANCE off the truth (elevation +-, azimuth +-)."""
+    from fancy123.metrics.lpips import get_lpips
+
+    target, target_alpha = target_images(input_image, res)
+    el, az = true
+    cands = [found, (el + TOLERANCE, az), (el - TOLERANCE, az), (el, az + TOLERANCE), (el, az - TOLERANCE)]
+    cams = make_cameras(conv, [c[0] for c in cands], [c[1] for c in cands], 1.0, None, res, gt.vertices.device)
+    return get_lpips("alex", device=gt.vertices.device), target, target_alpha, cams
+
+
 def equivalence(gt, input_image, conv, found: tuple[float, float], true: tuple[float, float], res: int,
                 renderer) -> dict:
     """LPIPS-Alex of the ground truth at the found camera and at the best camera TOLERANCE off the
     truth, each against the input (composited on white, at ``res``); ``equivalent``: found <= off."""
-    from fancy123.metrics.lpips import get_lpips
-
-    lp = get_lpips("alex", device=gt.vertices.device)
-    target, _ = target_images(input_image, res)
-    el, az = true
-    cands = [found, (el + TOLERANCE, az), (el - TOLERANCE, az), (el, az + TOLERANCE), (el, az - TOLERANCE)]
-    cams = make_cameras(conv, [c[0] for c in cands], [c[1] for c in cands], 1.0, None, res, gt.vertices.device)
+    lp, target, _, cams = _against_input(gt, input_image, conv, found, true, res)
     with torch.no_grad():
         rgb = render_rgba(gt, cams, background=WHITE, renderer=renderer)[..., :3]
-        d = lp(rgb.permute(0, 3, 1, 2) * 2 - 1, (target.permute(2, 0, 1)[None] * 2 - 1).expand(len(cands), -1, -1, -1))
+        d = lp(rgb.permute(0, 3, 1, 2) * 2 - 1, (target.permute(2, 0, 1)[None] * 2 - 1).expand(len(cams), -1, -1, -1))
     d = d.cpu().numpy().astype(np.float64)
     return {"lpips_gt_found": round(float(d[0]), 4), "lpips_gt_off": round(float(d[1:].min()), 4),
             "equivalent": bool(d[0] <= d[1:].min())}
@@ -89,13 +95,8 @@ def axis_symmetry(gt, mesh, input_image, conv, found: tuple[float, float], true:
       camera matches the input (LPIPS-Alex) at least as well as rendered at the true camera.
 
     ``symmetric_found`` when both hold."""
-    from fancy123.metrics.lpips import get_lpips
-
-    lp = get_lpips("alex", device=gt.vertices.device)
-    target, target_alpha = target_images(input_image, res)
+    lp, target, target_alpha, cams = _against_input(gt, input_image, conv, found, true, res)
     el, az = true
-    cands = [found, (el + TOLERANCE, az), (el - TOLERANCE, az), (el, az + TOLERANCE), (el, az - TOLERANCE)]
-    cams = make_cameras(conv, [c[0] for c in cands], [c[1] for c in cands], 1.0, None, res, gt.vertices.device)
     with torch.no_grad():
         a = render_rgba(gt, cams, background=WHITE, renderer=renderer)[..., 3] > 0.5
         b = (target_alpha > 0.5)[None]

@@ -227,3 +227,18 @@ def test_epipolar_tangency_undoes_the_bias_of_a_wrong_shape(distorted):
         assert (est.outline_px is None) == (w == 0.0)
     assert abs(found[1.0] - 40.0) <= 2.0, found
     assert abs(found[0.0] - 40.0) > abs(found[1.0] - 40.0), found
+
+
+def test_absolute_azimuth_search_scores_the_views_coherence(example_object):
+    """With MV views in an absolute-azimuth layout, ``outline_term=auto`` is the silhouette
+    coherence, floored by the views' own level, and the search finds both angles of the
+    distorted lion; in elevation mode it is the tangency."""
+    with registered_conventions(ABSOLUTE):
+        res = _sim(example_object, convention=ABSOLUTE.name, input_elevation=20.0, distort=0.3)
+        cfg = CameraSearchConfig(mv_fit_res=96)
+        est = search_camera(res.state.mesh, res.state.input_image, ABSOLUTE, cfg, views=res.state.views)
+    assert est.outline_term == "coherence" and est.outline_px is not None and est.outline_px < 10
+    assert abs(est.elevation - _true_elevation(res)) <= 3.0 and abs(est.azimuth - (-30.0)) <= 3.0
+    elev = search_camera(res.state.mesh, res.state.input_image, ABSOLUTE,
+                         CameraSearchConfig(mode="elevation", mv_fit_steps=0, mv_colors=False), views=res.state.views)
+    assert elev.outline_term == "tangency"
