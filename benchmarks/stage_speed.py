@@ -1,10 +1,12 @@
 """Wall and CPU time of one enhancer stage at its default settings.
 
-    python benchmarks/stage_speed.py ENHANCER [--distort D] [--objects a,b,...] [--threads N] [--json OUT]
+    python benchmarks/stage_speed.py ENHANCER [--distort D] [--convention C] [--objects a,b,...] [--threads N]
+        [--json OUT]
 
 ENHANCER: a registered enhancer name (``appearance``, ``fidelity``, ...). Inputs: the simulated
 backbone's states (its defaults, ~50k faces, InstantMesh's 6 views of 320 px; ``--distort``
-overrides ``backbone.distort``) of five GSO objects of ``shared/gso`` (or ``--objects``; the bundled
+overrides ``backbone.distort``, ``--convention`` its camera layout, e.g. ``lgm``: 4 views of 256 px and an
+absolute azimuth, which ``camera_search`` then searches) of five GSO objects of ``shared/gso`` (or ``--objects``; the bundled
 lion is one of them). The states carry no input camera, so ``fidelity`` runs its camera search
 inside and is timed with it. One warm-up call first: numba's cache load and torch.optim's first
 import are one-off costs of a process. Per object, the stage's wall and CPU time (all threads) and
@@ -50,12 +52,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("enhancer", help="registered enhancer name")
     ap.add_argument("--distort", type=float, default=None, help="backbone.distort (default: the backbone's)")
+    ap.add_argument("--convention", default=None, help="backbone.convention (default: the backbone's)")
     ap.add_argument("--objects", default=",".join(OBJECTS))
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--json", type=Path, default=None, help="output (default benchmarks/results/<enhancer>.json)")
     args = ap.parse_args()
     stage = build_registry().get("enhancer", args.enhancer).obj
     backbone = {} if args.distort is None else {"distort": args.distort}
+    if args.convention is not None:
+        backbone["convention"] = args.convention
     ctx = StageContext(progress=False)
     rows = []
     for i, name in enumerate(args.objects.split(",")):
