@@ -232,7 +232,7 @@ def test_epipolar_tangency_undoes_the_bias_of_a_wrong_shape(distorted):
 def test_absolute_azimuth_search_scores_the_views_coherence(example_object):
     """With MV views in an absolute-azimuth layout, ``outline_term=auto`` is the silhouette
     coherence, floored by the views' own level, and the search finds both angles of the
-    distorted lion; in elevation mode it is the tangency."""
+    distorted lion; in elevation and full mode it is the tangency."""
     with registered_conventions(ABSOLUTE):
         res = _sim(example_object, convention=ABSOLUTE.name, input_elevation=20.0, distort=0.3)
         cfg = CameraSearchConfig(mv_fit_res=96)
@@ -242,3 +242,7 @@ def test_absolute_azimuth_search_scores_the_views_coherence(example_object):
     elev = search_camera(res.state.mesh, res.state.input_image, ABSOLUTE,
                          CameraSearchConfig(mode="elevation", mv_fit_steps=0, mv_colors=False), views=res.state.views)
     assert elev.outline_term == "tangency"
+    full = search_camera(res.state.mesh, res.state.input_image, ABSOLUTE,
+                         CameraSearchConfig(mode="full", fov_steps=1, azimuth_step=45, elevation_step=30, mv_fit_steps=0,
+                                            mv_colors=False), views=res.state.views)
+    assert full.outline_term == "tangency"

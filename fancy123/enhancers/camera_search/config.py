@@ -58,8 +58,8 @@ class CameraSearchConfig:
     mv_fit_laplacian: float = param(2e4, "weight of the mean squared Laplacian of the fit's offset", ge=0)
     outline_term: str = param("auto", "mesh-free outline consistency with the MV views in the score: tangency "
                                       "(epipolar tangency at the frontier points, fast), coherence (every outline "
-                                      "point through the visual hull), or auto (coherence in modes that search the "
-                                      "azimuth, tangency in elevation mode; docs/fidelity.md)", choices=OUTLINE_TERMS)
+                                      "point through the visual hull), or auto (coherence in elevation_azimuth mode, "
+                                      "tangency in elevation and full mode; docs/fidelity.md)", choices=OUTLINE_TERMS)
     epipolar_weight: float = param(1.0, "weight of the outline term (mesh-free: a wrong mesh shape does not bias "
                                         "it) in the search's score, log(render distance) + weight * log(outline "
                                         "error + floor); 0: the render distance alone", ge=0)

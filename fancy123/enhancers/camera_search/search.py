@@ -321,7 +321,11 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     if mode == "full" and conv.input_fov_y_deg is not None:
         fovs = [float(f) for f in np.linspace(cfg.fov_range[0], cfg.fov_range[1], cfg.fov_steps)]
     ee, aa = np.meshgrid(elevations, azimuths, indexing="ij")
-    term = cfg.outline_term if cfg.outline_term != "auto" else ("coherence" if search_az else "tangency")
+    # auto: the coherence where both angles are searched with the convention's optics; in full mode
+    # the searched field of view only approximates a recentred input's framing, which the strict
+    # outline terms assume, so there the tangency, gated below, helps only where it is sure
+    term = cfg.outline_term if cfg.outline_term != "auto" else (
+        "coherence" if mode == "elevation_azimuth" else "tangency")
     outline, floor = (outline_scorer(term, scorer, views, cfg) if cfg.epipolar_weight > 0 and has_views
                       else (None, 0.0))
     candidates = CandidateScores(scorer, outline, cfg.epipolar_weight, floor)
