@@ -77,13 +77,6 @@ def ray_points(full: torch.Tensor, ndc: torch.Tensor, radius: float, samples: in
     return torch.cat([pts, torch.ones_like(pts[..., :1])], -1).float(), disc > 0
 
 
-def _outline(alpha: torch.Tensor, rays: int) -> torch.Tensor:
-    pts = silhouette_outline(alpha)
-    if len(pts) > rays:
-        pts = pts[torch.linspace(0, len(pts) - 1, rays).round().long()]
-    return pts
-
-
 class CoherenceScorer:
     """The silhouette coherence cost of candidate input cameras against the backbone's MV views.
 
@@ -95,7 +88,7 @@ class CoherenceScorer:
     def __init__(self, input_alpha: torch.Tensor, view_alpha: torch.Tensor, view_cameras: Cameras,
                  radius: float, rays: int = RAYS, samples: int = SAMPLES):
         self.views_used = [k for k in range(len(view_alpha)) if bool((view_alpha[k] > 0.5).any())]
-        self.input_outline = _outline(input_alpha, rays)
+        self.input_outline = silhouette_outline(input_alpha, rays)
         self.input_dist = outside_distance(input_alpha)
         self.radius, self.samples = float(radius), int(samples)
         self.usable = len(self.input_outline) > 0 and len(self.views_used) > 0
@@ -106,7 +99,7 @@ class CoherenceScorer:
         # points at TRUNCATE or more from them cannot lower a capped miss and are dropped
         self.points, self.others, self.ray_of, self.rays_per_view = [], [], [], []
         for k in range(len(self.views_used)):
-            outline = _outline(alpha[k], rays)
+            outline = silhouette_outline(alpha[k], rays)
             pts, meets = ray_points(self.view_full[k:k + 1], outline, self.radius, self.samples)
             pts = pts[0].reshape(-1, 4)
             rest = [j for j in range(len(self.views_used)) if j != k]
