@@ -7,7 +7,7 @@ gives the same columns per object with
 ``fancy123-eval enhancers=[camera_search] backbone.input_elevation=E`` (slower: it scores every stage).
 
     python docs/scripts/camera_search_accuracy.py OBJ1,OBJ2,... -10,0,20,40 lpips_alex,mse \\
-        ['{"res": 256}'] [--convention lgm] [--azimuth -30]
+        ['{"res": 256}'] [--convention lgm] [--azimuth -30] [--backbone '{"mv_color_jitter": 0}']
 
 Each backbone run's mesh is fitted to its MV silhouettes once (``mv_fit_*`` of the settings;
 ``{"mv_fit_steps": 0}`` searches the mesh as it is) and every metric searches that copy, as
@@ -176,6 +176,8 @@ def main() -> None:
     ap.add_argument("extra", nargs="?", default="{}", help="JSON of further CameraSearchConfig settings")
     ap.add_argument("--convention", default="instantmesh", help="backbone.convention of the simulated backbone")
     ap.add_argument("--azimuth", type=float, default=None, help="backbone.input_azimuth (default: the backbone's)")
+    ap.add_argument("--backbone", default="{}", help="JSON of further simulated-backbone settings (a defect "
+                                                     "switched off, e.g. '{\"mv_color_jitter\": 0}')")
     ap.add_argument("--rescore", metavar="JSONL", help="recompute the found-or-not checks of the rows of an earlier "
                                                        "run (its backbone runs again; no search) and print them")
     # a leading negative elevation ("-10,0,20,40") is a value, not an option
@@ -215,6 +217,7 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
             bcfg = {"input_elevation": el, "object": str(root / name), "convention": conv.name}
             if args.azimuth is not None:
                 bcfg["input_azimuth"] = args.azimuth
+            bcfg.update(json.loads(args.backbone))
             res = simulated_backbone(bcfg, ctx)
             true_cam = res.eval_info["input_camera"]
             true_el, true_az = camera_elevation(true_cam), camera_azimuth(true_cam)
