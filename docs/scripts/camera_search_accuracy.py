@@ -94,13 +94,22 @@ def axis_symmetry(gt, mesh, input_image, conv, found: tuple[float, float], true:
     * ``mesh_found_le_true``: the backbone's mesh (what the search is given) rendered at the found
       camera matches the input (LPIPS-Alex) at least as well as rendered at the true camera.
 
-    ``symmetric_found`` when both hold."""
+    ``symmetric_found`` when both hold.
+
+    A looser reading, reported beside it and not counted: ``turned_within_tolerance`` when the
+    ground truth turned about its axis to the found azimuth at the true elevation overlaps the
+    input at least as well as the *worst* of the four cameras TOLERANCE off (the turn changes the
+    outline no more than a camera the tolerance accepts); ``symmetric_found_loose`` when that,
+    ``mesh_found_le_true`` and the elevation within TOLERANCE hold."""
     lp, target, target_alpha, cams = _against_input(gt, input_image, conv, found, true, res)
     el, az = true
+    turned = make_cameras(conv, [el], [found[1]], 1.0, None, res, gt.vertices.device)
     with torch.no_grad():
         a = render_rgba(gt, cams, background=WHITE, renderer=renderer)[..., 3] > 0.5
+        t = render_rgba(gt, turned, background=WHITE, renderer=renderer)[..., 3] > 0.5
         b = (target_alpha > 0.5)[None]
         iou = ((a & b).flatten(1).sum(1) / (a | b).flatten(1).sum(1).clamp_min(1)).cpu().numpy().astype(np.float64)
+        iou_turned = float(((t & b).sum() / (t | b).sum().clamp_min(1)).cpu())
         two = make_cameras(conv, [found[0], el], [found[1], az], 1.0, None, res, gt.vertices.device)
         rgb = render_rgba(mesh, two, background=WHITE, renderer=renderer)[..., :3]
         d = lp(rgb.permute(0, 3, 1, 2) * 2 - 1, (target.permute(2, 0, 1)[None] * 2 - 1).expand(2, -1, -1, -1))
@@ -110,7 +119,11 @@ def axis_symmetry(gt, mesh, input_image, conv, found: tuple[float, float], true:
     return {"gt_iou_found": round(float(iou[0]), 4), "gt_iou_off": round(float(iou[1:].max()), 4),
             "shape_symmetric": shape, "lpips_mesh_found": round(float(d[0]), 4),
             "lpips_mesh_true": round(float(d[1]), 4), "mesh_found_le_true": mesh_ok,
-            "symmetric_found": shape and mesh_ok}
+            "symmetric_found": shape and mesh_ok, "gt_iou_turned": round(iou_turned, 4),
+            "gt_iou_off_worst": round(float(iou[1:].min()), 4),
+            "turned_within_tolerance": bool(iou_turned >= iou[1:].min()),
+            "symmetric_found_loose": bool(iou_turned >= iou[1:].min()) and mesh_ok
+            and abs(found[0] - el) <= TOLERANCE}
 
 
 @contextlib.contextmanager
