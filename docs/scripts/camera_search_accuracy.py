@@ -105,25 +105,24 @@ def axis_symmetry(gt, mesh, input_image, conv, found: tuple[float, float], true:
     el, az = true
     turned = make_cameras(conv, [el], [found[1]], 1.0, None, res, gt.vertices.device)
     with torch.no_grad():
-        a = render_rgba(gt, cams, background=WHITE, renderer=renderer)[..., 3] > 0.5
-        t = render_rgba(gt, turned, background=WHITE, renderer=renderer)[..., 3] > 0.5
+        a = torch.cat([render_rgba(gt, c, background=WHITE, renderer=renderer)[..., 3] > 0.5 for c in (cams, turned)])
         b = (target_alpha > 0.5)[None]
         iou = ((a & b).flatten(1).sum(1) / (a | b).flatten(1).sum(1).clamp_min(1)).cpu().numpy().astype(np.float64)
-        iou_turned = float(((t & b).sum() / (t | b).sum().clamp_min(1)).cpu())
+        iou, iou_turned = iou[:-1], float(iou[-1])
         two = make_cameras(conv, [found[0], el], [found[1], az], 1.0, None, res, gt.vertices.device)
         rgb = render_rgba(mesh, two, background=WHITE, renderer=renderer)[..., :3]
         d = lp(rgb.permute(0, 3, 1, 2) * 2 - 1, (target.permute(2, 0, 1)[None] * 2 - 1).expand(2, -1, -1, -1))
     d = d.cpu().numpy().astype(np.float64)
     shape = bool(iou[0] >= iou[1:].max())
     mesh_ok = bool(d[0] <= d[1])
+    turned_ok = bool(iou_turned >= iou[1:].min())
     return {"gt_iou_found": round(float(iou[0]), 4), "gt_iou_off": round(float(iou[1:].max()), 4),
             "shape_symmetric": shape, "lpips_mesh_found": round(float(d[0]), 4),
             "lpips_mesh_true": round(float(d[1]), 4), "mesh_found_le_true": mesh_ok,
             "symmetric_found": shape and mesh_ok, "gt_iou_turned": round(iou_turned, 4),
             "gt_iou_off_worst": round(float(iou[1:].min()), 4),
-            "turned_within_tolerance": bool(iou_turned >= iou[1:].min()),
-            "symmetric_found_loose": bool(iou_turned >= iou[1:].min()) and mesh_ok
-            and abs(found[0] - el) <= TOLERANCE}
+            "turned_within_tolerance": turned_ok,
+            "symmetric_found_loose": turned_ok and mesh_ok and abs(found[0] - el) <= TOLERANCE}
 
 
 @contextlib.contextmanager
@@ -204,7 +203,7 @@ def main() -> None:
         if args.rescore:
             rescore(Path(args.rescore), root, ctx)
         else:
-            run(args, root, ctx, get_convention(args.convention), extra)
+            run(args, root, ctx, get_convention(args.convention), extra, json.loads(args.backbone))
 
 
 def rescore(path: Path, root: Path, ctx: StageContext) -> None:
@@ -215,7 +214,7 @@ def rescore(path: Path, root: Path, ctx: StageContext) -> None:
         conv = get_convention(row["convention"])
         if conv.azimuth_absolute:
             bcfg = {"input_elevation": row["true"], "object": str(root / row["object"]), "convention": conv.name,
-                    "input_azimuth": row["true_az"]}
+                    "input_azimuth": row["true_az"], **row.get("backbone", {})}
             res = simulated_backbone(bcfg, ctx)
             at = ((row["found"], row["az"]), (row["true"], row["true_az"]),
                   min(CameraSearchConfig().res, res.state.input_image.shape[0]))
@@ -224,13 +223,13 @@ def rescore(path: Path, root: Path, ctx: StageContext) -> None:
         print(json.dumps(row), flush=True)
 
 
-def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
+def run(args, root: Path, ctx: StageContext, conv, extra: dict, backbone: dict) -> None:
     for name in args.objects.split(","):
         for el in (float(e) for e in args.elevations.split(",")):
             bcfg = {"input_elevation": el, "object": str(root / name), "convention": conv.name}
             if args.azimuth is not None:
                 bcfg["input_azimuth"] = args.azimuth
-            bcfg.update(json.loads(args.backbone))
+            bcfg.update(backbone)
             res = simulated_backbone(bcfg, ctx)
             true_cam = res.eval_info["input_camera"]
             true_el, true_az = camera_elevation(true_cam), camera_azimuth(true_cam)
@@ -254,6 +253,8 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict) -> None:
                        "outline_term": est.outline_term, "epipolar_floor": base.epipolar_floor,
                        "outline_px": None if est.outline_px is None else round(est.outline_px, 2),
                        "faces": res.state.mesh.num_faces, "runner_up": est.runner_up, "notes": est.notes}
+                if backbone:
+                    row["backbone"] = backbone
                 if conv.azimuth_absolute:
                     row["az_err"] = round(angle_error(est.azimuth, true_az), 2)
                     at = ((est.elevation, est.azimuth), (true_el, true_az), min(cfg.res, res.state.input_image.shape[0]))
