@@ -57,6 +57,7 @@ LGM = Convention(name="lgm", elevations=(0, 0, 0, 0), azimuths=(0, 90, 180, 270)
                  input_fov_y_deg=49.1, elevation_absolute=True, azimuth_absolute=True, foreground_ratio=0.8,
                  object_radius=framed_radius(1.5, 49.1, 0.8))
 TOLERANCE = 3.0  # degrees: the azimuth target's tolerance, also the reference of the equivalence check
+TURN_STEP = 15.0  # degrees between the turns of the ground truth that test it for symmetry about its axis
 
 
 def _against_input(gt, input_image, conv, found: tuple[float, float], true: tuple[float, float], res: int):
@@ -100,15 +101,24 @@ def axis_symmetry(gt, mesh, input_image, conv, found: tuple[float, float], true:
     ground truth turned about its axis to the found azimuth at the true elevation overlaps the
     input at least as well as the *worst* of the four cameras TOLERANCE off (the turn changes the
     outline no more than a camera the tolerance accepts); ``symmetric_found_loose`` when that,
-    ``mesh_found_le_true`` and the elevation within TOLERANCE hold."""
+    ``mesh_found_le_true`` and the elevation within TOLERANCE hold.
+
+    A reading of symmetry as a property of the object, also reported and not counted:
+    ``axis_symmetric`` when the ground truth turned about its axis by *every* multiple of
+    TURN_STEP, at the true elevation, overlaps the input at least as well as the worst of the four
+    cameras TOLERANCE off (no turn changes the outline more than a camera the tolerance accepts:
+    a pot, not a flat spatula whose outline only a small turn leaves alike);
+    ``symmetric_found_axis`` when that, ``mesh_found_le_true`` and the elevation within TOLERANCE
+    hold."""
     lp, target, target_alpha, cams = _against_input(gt, input_image, conv, found, true, res)
     el, az = true
-    turned = make_cameras(conv, [el], [found[1]], 1.0, None, res, gt.vertices.device)
+    turns = az + np.arange(TURN_STEP, 360.0 - 1e-9, TURN_STEP)
+    turned = make_cameras(conv, [el] * (1 + len(turns)), [found[1], *turns], 1.0, None, res, gt.vertices.device)
     with torch.no_grad():
         a = torch.cat([render_rgba(gt, c, background=WHITE, renderer=renderer)[..., 3] > 0.5 for c in (cams, turned)])
         b = (target_alpha > 0.5)[None]
         iou = ((a & b).flatten(1).sum(1) / (a | b).flatten(1).sum(1).clamp_min(1)).cpu().numpy().astype(np.float64)
-        iou, iou_turned = iou[:-1], float(iou[-1])
+        iou, iou_turned, iou_all_turns = iou[:len(cams)], float(iou[len(cams)]), iou[len(cams) + 1:]
         two = make_cameras(conv, [found[0], el], [found[1], az], 1.0, None, res, gt.vertices.device)
         rgb = render_rgba(mesh, two, background=WHITE, renderer=renderer)[..., :3]
         d = lp(rgb.permute(0, 3, 1, 2) * 2 - 1, (target.permute(2, 0, 1)[None] * 2 - 1).expand(2, -1, -1, -1))
@@ -116,13 +126,16 @@ def axis_symmetry(gt, mesh, input_image, conv, found: tuple[float, float], true:
     shape = bool(iou[0] >= iou[1:].max())
     mesh_ok = bool(d[0] <= d[1])
     turned_ok = bool(iou_turned >= iou[1:].min())
+    axis_ok = bool(iou_all_turns.min() >= iou[1:].min())
     return {"gt_iou_found": round(float(iou[0]), 4), "gt_iou_off": round(float(iou[1:].max()), 4),
             "shape_symmetric": shape, "lpips_mesh_found": round(float(d[0]), 4),
             "lpips_mesh_true": round(float(d[1]), 4), "mesh_found_le_true": mesh_ok,
             "symmetric_found": shape and mesh_ok, "gt_iou_turned": round(iou_turned, 4),
             "gt_iou_off_worst": round(float(iou[1:].min()), 4),
             "turned_within_tolerance": turned_ok,
-            "symmetric_found_loose": turned_ok and mesh_ok and abs(found[0] - el) <= TOLERANCE}
+            "symmetric_found_loose": turned_ok and mesh_ok and abs(found[0] - el) <= TOLERANCE,
+            "gt_iou_turn_min": round(float(iou_all_turns.min()), 4), "axis_symmetric": axis_ok,
+            "symmetric_found_axis": axis_ok and mesh_ok and abs(found[0] - el) <= TOLERANCE}
 
 
 @contextlib.contextmanager
@@ -251,6 +264,7 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict, backbone: dict) 
                        "mv_fit_steps": base.mv_fit_steps, "mv_fit_calibration": base.mv_fit_calibration,
                        "mv_colors": base.mv_colors, "epipolar_weight": base.epipolar_weight,
                        "outline_term": est.outline_term, "epipolar_floor": base.epipolar_floor,
+                       "render_floor": base.render_floor,
                        "outline_px": None if est.outline_px is None else round(est.outline_px, 2),
                        "faces": res.state.mesh.num_faces, "runner_up": est.runner_up, "notes": est.notes}
                 if backbone:

@@ -3,6 +3,7 @@ elevation, refuses an input it cannot match, and says when it is unsure."""
 import logging
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
 
@@ -246,3 +247,17 @@ def test_absolute_azimuth_search_scores_the_views_coherence(example_object):
                          CameraSearchConfig(mode="full", fov_steps=1, azimuth_step=45, elevation_step=30, mv_fit_steps=0,
                                             mv_colors=False), views=res.state.views)
     assert full.outline_term == "tangency"
+
+
+def test_render_floor_leaves_small_render_differences_to_the_outline():
+    """A copy that matches the input nowhere better than 0.41 (a flat spatula's, say) tells two
+    cameras 0.44 and 0.51 apart less than its ratio says: with the floor the outline term, which
+    prefers the second camera, decides; without it the render distance does."""
+    from fancy123.enhancers.camera_search.search import CandidateScores
+
+    loss, outline = np.array([0.44, 0.51]), np.array([2.4e-4, 2.1e-4])
+    scores = CandidateScores(None, object(), weight=1.0, floor=1e-4)
+    assert np.argmin(scores.combine(loss, outline)) == 0
+    scores.render_floor = 1.0 * 0.41
+    assert np.argmin(scores.combine(loss, outline)) == 1
+    assert np.allclose(scores.combine(loss, None), np.log(loss + 0.41))  # no outline term: the floored distance

@@ -202,19 +202,24 @@ class CandidateScores:
 
     def __init__(self, scorer: ViewScorer, outline, weight: float, floor: float = 0.0):
         self.scorer, self.outline, self.weight, self.floor = scorer, outline, weight, floor
+        self.render_floor = 0.0  # set from the coarse grid (search_camera)
         self.evaluated = 0
+
+    def combine(self, loss: np.ndarray, tan: np.ndarray | None) -> np.ndarray:
+        """The score of render distances and outline errors (or None), each (N,) float64."""
+        score = _log(loss + self.render_floor)
+        return score if tan is None else score + self.weight * _log(tan + self.floor)
 
     def __call__(self, elevation: np.ndarray, azimuth: np.ndarray, scale: float, fov
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """(score, render distance, IoU, outline error or None), each (N,) float64."""
         loss, iou = self.scorer.score(elevation, azimuth, scale, fov)
         self.evaluated += loss.size
-        score = _log(loss)
-        if self.outline is None:
-            return score, loss, iou, None
-        cams = make_cameras(self.scorer.conv, elevation, azimuth, scale, fov, self.scorer.res, "cpu")
-        tan = self.outline.cost(cams)
-        return score + self.weight * _log(tan + self.floor), loss, iou, tan
+        tan = None
+        if self.outline is not None:
+            tan = self.outline.cost(make_cameras(self.scorer.conv, elevation, azimuth, scale, fov, self.scorer.res,
+                                                 "cpu"))
+        return self.combine(loss, tan), loss, iou, tan
 
 
 def _best_basin(grid: np.ndarray, ee: np.ndarray, aa: np.ndarray, search_az: bool
@@ -330,11 +335,15 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
                       else (None, 0.0))
     candidates = CandidateScores(scorer, outline, cfg.epipolar_weight, floor)
 
-    # coarse grid, per field of view
+    # coarse grid, per field of view; the render floor from all of it, then each grid's score.
+    # The floor is measured in elevation_azimuth mode only (docs/fidelity.md); the other modes keep
+    # the score their accuracy was measured with
+    coarse = [(fov, *candidates(ee.ravel(), aa.ravel(), 1.0, fov)[1:]) for fov in fovs]
+    if mode == "elevation_azimuth":
+        candidates.render_floor = cfg.render_floor * min(float(c[1].min()) for c in coarse)
     best = None
-    for fov in fovs:
-        score, loss, iou, tan = candidates(ee.ravel(), aa.ravel(), 1.0, fov)
-        grid = score.reshape(ee.shape)
+    for fov, loss, iou, tan in coarse:
+        grid = candidates.combine(loss, tan).reshape(ee.shape)
         if best is None or grid.min() < best[0].min():
             best = (grid, iou.reshape(ee.shape), fov, loss.reshape(ee.shape),
                     None if tan is None else tan.reshape(ee.shape))
@@ -348,7 +357,7 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     basin_grid = grid
     if grid_tan is not None and term == "tangency" and \
             _best_basin(_log(grid_tan + floor), ee, aa, search_az)[4] < cfg.epipolar_basins:
-        basin_grid = _log(grid_loss)
+        basin_grid = _log(grid_loss + candidates.render_floor)
     el0, az0, best_score, runner, confidence = _best_basin(basin_grid, ee, aa, search_az)
 
     # fine grid around the best basin
