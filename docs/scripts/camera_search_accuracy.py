@@ -44,8 +44,8 @@ from fancy123.backbones.simulated import simulated_backbone
 from fancy123.components import StageContext
 from fancy123.conventions import Convention, convention_names, framed_radius, get_convention
 from fancy123.enhancers.camera_search.config import CameraSearchConfig
-from fancy123.enhancers.camera_search.search import (WHITE, make_cameras, search_camera, search_metric, search_proxy,
-                                                     target_images)
+from fancy123.enhancers.camera_search.search import (WHITE, make_cameras, render_floor, search_camera, search_metric,
+                                                     search_mode, search_proxy, target_images)
 from fancy123.eval.protocol import camera_azimuth, camera_elevation
 from fancy123.render import default_renderer, render_rgba
 from fancy123.testing import registered_conventions
@@ -264,7 +264,7 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict, backbone: dict) 
                        "mv_fit_steps": base.mv_fit_steps, "mv_fit_calibration": base.mv_fit_calibration,
                        "mv_colors": base.mv_colors, "epipolar_weight": base.epipolar_weight,
                        "outline_term": est.outline_term, "epipolar_floor": base.epipolar_floor,
-                       "render_floor": base.render_floor,
+                       "render_floor": render_floor(base, search_mode(base, conv)),
                        "outline_px": None if est.outline_px is None else round(est.outline_px, 2),
                        "faces": res.state.mesh.num_faces, "runner_up": est.runner_up, "notes": est.notes}
                 if backbone:

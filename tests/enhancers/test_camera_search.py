@@ -261,3 +261,13 @@ def test_render_floor_leaves_small_render_differences_to_the_outline():
     scores.render_floor = 1.0 * 0.41
     assert np.argmin(scores.combine(loss, outline)) == 1
     assert np.allclose(scores.combine(loss, None), np.log(loss + 0.41))  # no outline term: the floored distance
+
+
+def test_render_floor_defaults_to_the_mode_it_was_measured_in():
+    from fancy123.enhancers.camera_search.search import render_floor, search_mode
+
+    auto = CameraSearchConfig()
+    assert search_mode(auto, INSTANTMESH) == "elevation" and render_floor(auto, "elevation") == 0.0
+    assert search_mode(auto, ABSOLUTE) == "elevation_azimuth" and render_floor(auto, "elevation_azimuth") == 1.0
+    assert render_floor(auto, "full") == 0.0
+    assert render_floor(CameraSearchConfig(render_floor=0.5), "elevation") == 0.5

@@ -70,10 +70,12 @@ class CameraSearchConfig:
     epipolar_floor: float = param(1.0, "noise level added to the outline error before its log, as a multiple of "
                                        "half the MV views' own error against each other at their known cameras "
                                        "(their misalignment): differences below it tell nothing (0: none)", ge=0)
-    render_floor: float = param(1.0, "noise level added to the render distance before its log, as a multiple of the "
-                                     "least render distance on the coarse grid (the best the search's copy matches "
-                                     "the input anywhere: differences far below it tell little; 0: none); in "
-                                     "elevation_azimuth mode, where it was measured", ge=0)
+    render_floor: float | None = param(None, "noise level added to the render distance before its log, as a multiple "
+                                             "of the least render distance on the coarse grid (the best the search's "
+                                             "copy matches the input anywhere: differences far below it tell little); "
+                                             "null: 1 in elevation_azimuth mode, where it was measured, 0 (none) in the "
+                                             "other modes, whose accuracy was measured without it; a number: that "
+                                             "multiple in every mode", ge=0)
     ambiguity: float = param(0.1, "warn (and lower the confidence) when the second-best basin's distance "
                                   "is within this fraction of the best's", ge=0, le=1)
     chunk: int = param(16, "candidate renders per batch (memory bound)", ge=1)

@@ -297,6 +297,24 @@ def outline_scorer(term: str, scorer: ViewScorer, views: Views, cfg: CameraSearc
     return out, (cfg.epipolar_floor * noise / 2 if math.isfinite(noise) else 0.0)
 
 
+def search_mode(cfg: CameraSearchConfig, conv: Convention) -> str:
+    """The mode ``cfg.mode`` stands for: ``auto`` is full for an output not posed like the input,
+    elevation_azimuth for an absolute azimuth, else elevation."""
+    if cfg.mode != "auto":
+        return cfg.mode
+    return "full" if not conv.input_aligned else "elevation_azimuth" if conv.azimuth_absolute else "elevation"
+
+
+def render_floor(cfg: CameraSearchConfig, mode: str) -> float:
+    """The multiple of the coarse grid's least render distance that floors it in ``mode``:
+    ``cfg.render_floor``, or where that is None 1 in elevation_azimuth mode and 0 elsewhere (the
+    floor was measured in the LGM layout; elevation mode with it: 135 against 136 of 140 within 2
+    degrees, docs/fidelity.md)."""
+    if cfg.render_floor is not None:
+        return float(cfg.render_floor)
+    return 1.0 if mode == "elevation_azimuth" else 0.0
+
+
 def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: CameraSearchConfig,
                   renderer=None, views: Views | None = None) -> CameraEstimate:
     """Find the input image's camera for ``mesh`` (in the backbone's frame).
@@ -314,10 +332,7 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     if fitting or (cfg.mv_colors and has_views):
         fit = search_proxy(mesh, views, cfg, renderer)
         scorer.mesh = fit.mesh
-    mode = cfg.mode
-    if mode == "auto":
-        mode = ("full" if not conv.input_aligned else
-                "elevation_azimuth" if conv.azimuth_absolute else "elevation")
+    mode = search_mode(cfg, conv)
     search_az = mode in ("elevation_azimuth", "full")
     el_step = cfg.elevation_step if mode == "elevation" else max(cfg.elevation_step, cfg.azimuth_step)
     elevations = np.arange(-90.0, 90.0 + 1e-9, el_step)
@@ -335,12 +350,9 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
                       else (None, 0.0))
     candidates = CandidateScores(scorer, outline, cfg.epipolar_weight, floor)
 
-    # coarse grid, per field of view; the render floor from all of it, then each grid's score.
-    # The floor is measured in elevation_azimuth mode only (docs/fidelity.md); the other modes keep
-    # the score their accuracy was measured with
+    # coarse grid, per field of view; the render floor from all of it, then each grid's score
     coarse = [(fov, *candidates(ee.ravel(), aa.ravel(), 1.0, fov)[1:]) for fov in fovs]
-    if mode == "elevation_azimuth":
-        candidates.render_floor = cfg.render_floor * min(float(c[1].min()) for c in coarse)
+    candidates.render_floor = render_floor(cfg, mode) * min(float(c[1].min()) for c in coarse)
     best = None
     for fov, loss, iou, tan in coarse:
         grid = candidates.combine(loss, tan).reshape(ee.shape)
