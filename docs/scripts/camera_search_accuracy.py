@@ -22,7 +22,7 @@ matches the input (LPIPS-Alex at the search resolution) at least as well as the 
 rendered at the best of the four cameras 3 degrees off the truth (elevation or azimuth +-3).
 This credits an object that is symmetric about its axis (any azimuth shows the same picture)
 and nothing else: the ground truth at the true camera is the input itself, so that reference
-would be 0.
+would be 0. The lines also carry the symmetric readings of :func:`axis_symmetry`.
 """
 import argparse
 import contextlib
@@ -103,7 +103,8 @@ def axis_symmetry(gt, mesh, input_image, conv, found: tuple[float, float], true:
     outline no more than a camera the tolerance accepts); ``symmetric_found_loose`` when that,
     ``mesh_found_le_true`` and the elevation within TOLERANCE hold.
 
-    A reading of symmetry as a property of the object, also reported and not counted:
+    A reading of symmetry as a property of the object, counted beside ``symmetric_found`` in
+    docs/fidelity.md (either credits a search):
     ``axis_symmetric`` when the ground truth turned about its axis by *every* multiple of
     TURN_STEP, at the true elevation, overlaps the input at least as well as the worst of the four
     cameras TOLERANCE off (no turn changes the outline more than a camera the tolerance accepts:

@@ -369,7 +369,7 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     basin_grid = grid
     if grid_tan is not None and term == "tangency" and \
             _best_basin(_log(grid_tan + floor), ee, aa, search_az)[4] < cfg.epipolar_basins:
-        basin_grid = _log(grid_loss + candidates.render_floor)
+        basin_grid = candidates.combine(grid_loss, None)
     el0, az0, best_score, runner, confidence = _best_basin(basin_grid, ee, aa, search_az)
 
     # fine grid around the best basin
