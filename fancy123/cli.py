@@ -26,7 +26,8 @@ def plugins_command(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="fancy123 plugins", description="List every registered component.")
     parser.add_argument("--json", action="store_true", help="print a JSON list of objects")
     parser.add_argument("--settings", action="store_true",
-                        help="also list each component's settings: key, default, accepted values, doc")
+                        help="also list the top-level settings and each component's: key, default, accepted "
+                             "values, doc (with --json: a 'settings' list per row, the top level's as kind 'run')")
     args = parser.parse_args(argv)
     from .registry import build_registry
     try:
@@ -34,9 +35,26 @@ def plugins_command(argv: list[str]) -> int:
     except PluginError as exc:
         print(f"fancy123: error: {exc}", file=sys.stderr)
         return 2
+    from .config import documented
+    from .conf.run import RunConfig
+
+    def settings_of(config) -> list[dict]:
+        return [{"key": key, "default": default, "accepts": accepts, "doc": doc}
+                for key, default, accepts, doc in documented(config)]
+
     if args.json:
-        print(json.dumps([{k: v for k, v in c.as_dict().items() if k != "description"} for c in comps], indent=2))
+        rows = [{k: v for k, v in c.as_dict().items() if k != "description"} for c in comps]
+        if args.settings:  # each component's settings, and the top level's as a row of kind "run"
+            for row, c in zip(rows, comps):
+                row["settings"] = settings_of(c.config) if c.config is not None else []
+            rows.insert(0, {"name": "fancy123", "kind": "run", "plugin": "core", "source": "builtin",
+                            "settings": settings_of(RunConfig)})
+        print(json.dumps(rows, indent=2, default=str))
     else:
+        if args.settings:
+            print("top-level settings (fancy123 KEY=VALUE):")
+            for row in settings_of(RunConfig):
+                print(f"    {row['key']} = {json.dumps(row['default'], default=str)}  ({row['accepts']})  {row['doc']}")
         wn = max(len(c.name) for c in comps)
         wp = max(len(c.plugin) for c in comps)
         for c in comps:
@@ -51,9 +69,8 @@ def plugins_command(argv: list[str]) -> int:
             for name, why in (c.refuses or {}).items():
                 print(f"    refuses {name}: {why}")
             if args.settings and c.config is not None:
-                from .config import documented
-                for key, default, accepts, doc in documented(c.config):
-                    print(f"    {key} = {json.dumps(default)}  ({accepts})  {doc}")
+                for row in settings_of(c.config):
+                    print(f"    {row['key']} = {json.dumps(row['default'], default=str)}  ({row['accepts']})  {row['doc']}")
     return 0
 
 

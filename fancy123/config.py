@@ -125,7 +125,8 @@ def _unwrap(hint: Any) -> tuple[Any, bool]:
 
 
 def _coerce(value: Any, hint: Any) -> Any:
-    """``value`` as ``hint`` or raise ValueError (no lossy conversions: 2.5 is no integer)."""
+    """``value`` as ``hint`` or raise ValueError (no lossy conversions: 2.5 is no integer; an
+    integer is taken as a string's digits, as in ``backbone.sample=0``)."""
     base, optional = _unwrap(hint)
     if value is None:
         if optional or base is Any:
@@ -161,6 +162,8 @@ def _coerce(value: Any, hint: Any) -> Any:
     if base is str:
         if isinstance(value, str):
             return value
+        if isinstance(value, int) and not isinstance(value, bool):  # sample=0: Hydra reads it as a number
+            return str(value)
         raise ValueError
     if isinstance(value, (DictConfig, ListConfig)):
         return OmegaConf.to_container(value, resolve=True)

@@ -160,6 +160,24 @@ PATH_SETTINGS = {"input": "file", "mesh": "file", "views": "file or folder", "ob
                  "input_background_model": "file"}
 
 
+# Backbone settings that name the folder a backbone reads (or in run mode writes): the run
+# directory may be neither it nor inside it (checked whether the folder exists yet or not).
+INPUT_FOLDERS = ("outputs",)
+
+
+def input_folders(plan: RunPlan) -> tuple[str, ...]:
+    """Resolved paths of the backbone's set ``INPUT_FOLDERS`` settings."""
+    node, out = plan.backbone[1], []
+    for name in INPUT_FOLDERS:
+        try:
+            value = node.get(name) if isinstance(node, DictConfig) else getattr(node, name, None)
+        except Exception:  # a required value nobody set: no folder
+            value = None
+        if isinstance(value, str) and value:
+            out.append(str(Path(value).resolve()))
+    return tuple(out)
+
+
 def input_paths(plan: RunPlan) -> list[tuple[str, str, str]]:
     """(key, path, kind) of every set path setting: the top level's and the backbone's."""
     out = []
@@ -238,7 +256,7 @@ def run_pipeline(cfg: DictConfig, out_dir: Path | str | None = None, registry: R
     out_dir = Path(out_dir) if out_dir else None
     torch.manual_seed(plan.settings.seed)
     ctx = make_context(plan, out_dir)
-    run_dir = RunDir(out_dir, ctx.inputs, out_dir_key) if out_dir is not None else None
+    run_dir = RunDir(out_dir, ctx.inputs, out_dir_key, input_folders(plan)) if out_dir is not None else None
     if run_dir is not None:
         run_dir.check()
         run_dir.prepare()

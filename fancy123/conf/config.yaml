@@ -22,3 +22,4 @@ hydra:
     handlers:
       file:
         mode: w    # cli.log holds this run's log only (Hydra's default appends forever)
+        delay: true  # opened at the first log line, after the checks: a refused run leaves the last cli.log

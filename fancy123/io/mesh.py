@@ -55,8 +55,14 @@ _MAP_KD = re.compile(r"^[ \t]*map_Kd[ \t]+(?:-\S+(?:[ \t]+[-\d.]+)*[ \t]+)*(.+?)
 
 
 def _check_obj_text(text: str, path: Path) -> None:
-    """One-based indices and readable textures: InputError naming the line or the texture."""
+    """Faces of three or more one-based indices and readable textures: InputError naming the line or
+    the texture (a face of one or two indices is what a file cut short ends with)."""
     for m in _FACE_LINE.finditer(text):
+        refs = m.group(1).split("#", 1)[0].split()
+        if len(refs) < 3 and not m.group(1).rstrip().endswith("\\"):  # "\": continued on the next line
+            line = text.count("\n", 0, m.start()) + 1
+            raise InputError(f"{path}: line {line}: a face with {len(refs)} vertex index(es), a face needs at least "
+                             "3 (is the file cut short? write it again)")
         if _ZERO_INDEX.search(m.group(1)):
             line = text.count("\n", 0, m.start()) + 1
             raise InputError(f"{path}: line {line}: face index 0; OBJ indices are one-based (1 is the first "

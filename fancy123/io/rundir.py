@@ -2,7 +2,8 @@
 and a manifest of what this run wrote.
 
 * :meth:`RunDir.check` (nothing changes on disk but a probe file): the directory is creatable
-  and writable, it is none of the inputs, no input lies where this run writes (``mesh.glb``,
+  and writable, it holds no input and lies inside no input folder (a backbone's output folder
+  counts, whether it exists yet or not), no input lies where this run writes (``mesh.glb``,
   ``report.png``, ``stages/...``) or among the previous run's outputs, and no directory sits
   where a file goes (or a file where ``stages/`` goes).
 * :meth:`RunDir.prepare`: removes the temporary ``*.part`` files of interrupted writes and every
@@ -46,11 +47,14 @@ def _inside(path: Path, folder: Path) -> bool:
 
 
 class RunDir:
-    """The run directory ``path`` of a run reading ``inputs`` (paths of files or folders)."""
+    """The run directory ``path`` of a run reading ``inputs`` (paths of files or folders) and
+    ``folders`` (folders a backbone reads, or in run mode writes, which may not exist yet)."""
 
-    def __init__(self, path: str | os.PathLike, inputs: tuple[str, ...] = (), key: str = "hydra.run.dir"):
+    def __init__(self, path: str | os.PathLike, inputs: tuple[str, ...] = (), key: str = "hydra.run.dir",
+                 folders: tuple[str, ...] = ()):
         self.path = Path(path).resolve()
         self.inputs = tuple(Path(p).resolve() for p in inputs)
+        self.folders = tuple(Path(p).resolve() for p in folders)
         self.key = key
         self.written: list[str] = []
 
@@ -83,14 +87,18 @@ class RunDir:
         where = f"{self.key}={self.path}"
         if self.path.exists() and not self.path.is_dir():
             raise InputError(f"{where}: is a file, not a directory; choose another {self.key}")
-        for inp in self.inputs:
-            if inp == self.path or (inp.is_dir() and _inside(self.path, inp)):
-                raise InputError(f"{where}: is an input folder ({inp}) or inside one; choose another {self.key}")
         previous = set(self.previous_outputs())
         for inp in self.inputs:
             if self._is_output_path(inp) or inp in previous:
                 raise InputError(f"{inp}: is an input and an output of this run directory (refusing to overwrite "
                                  f"an input file); copy it elsewhere or choose another {self.key}")
+        for inp in self.inputs + self.folders:
+            if inp in self.folders or inp.is_dir():
+                if _inside(self.path, inp):
+                    raise InputError(f"{where}: is an input folder ({inp}) or inside one; choose another {self.key}")
+            if _inside(inp, self.path):  # outputs and Hydra's files would land among the inputs
+                raise InputError(f"{where}: holds an input ({inp}); choose another {self.key} (a new or empty "
+                                 "folder, e.g. outputs/<name>)")
         stages = self.path / STAGES
         if stages.exists() and not stages.is_dir():
             raise InputError(f"{stages}: is a file where the run writes its stage meshes; move it or choose "

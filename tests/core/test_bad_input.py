@@ -249,6 +249,20 @@ def _(tmp, run, inputs):
     return mesh_args(inputs, **{"backbone.views": run}), [str(run), "input folder"]
 
 
+@case("rundir:holds the input picture")
+def _(tmp, run, inputs):
+    run.mkdir()
+    return mesh_args(inputs, input=picture(run / "in.png")), [str(run), "holds an input"]
+
+
+@case("rundir:holds the mesh's folder")
+def _(tmp, run, inputs):
+    (run / "meshes").mkdir(parents=True)
+    mesh = run / "meshes" / "sphere.obj"
+    mesh.write_bytes(inputs["mesh"].read_bytes())
+    return mesh_args(inputs, **{"backbone.mesh": mesh}), [str(run), "holds an input"]
+
+
 @case("rundir:input listed in the previous run's manifest")
 def _(tmp, run, inputs):
     run.mkdir()
@@ -284,6 +298,7 @@ mesh_case("corrupt OBJ text", "bad.obj", "v 0 0 0\nv 1 0\nf 1 2 7\nthis is not o
 mesh_case("random bytes named .obj", "noise.obj", bytes(np.random.default_rng(0).integers(0, 256, 4000, np.uint8)),
           ["no triangle"])
 mesh_case("zero-based indices", "zero.obj", TRI + "f 0 1 2\n", ["line 4", "one-based"])
+mesh_case("cut short in a face line", "cut.obj", TRI + "v 1 1 0\nf 1 2 3\nf 2 4", ["line 6", "cut short"])
 mesh_case("index out of range", "range.obj", TRI + "f 1 2 9\n", ["range"])
 mesh_case("NaN vertex", "nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", ["NaN"])
 mesh_case("every face degenerate", "flat.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n", ["zero area"])

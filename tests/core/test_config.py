@@ -143,11 +143,12 @@ def test_validate_checks_types_ranges_and_sections():
     assert validate({"ratio": 1, "sizes": [3], "inner": {"k": 2}}, _Demo, "x") == \
         _Demo(ratio=1.0, sizes=[3], inner=_Inner(k=2))
     assert isinstance(validate({"ratio": 1}, _Demo, "x").ratio, float)  # ints widen to floats
+    assert validate({"path": 0}, _Demo, "x").path == "0"  # sample=0: Hydra reads a number
     for values, message in (({"ratio": True}, "x.ratio=True: must be a finite number >= 0 and <= 1"),
                             ({"mode": "c"}, "x.mode=c: must be one of a, b"),
                             ({"sizes": [1, 0]}, r"x.sizes=\[1, 0\]: must be a list of integers > 0"),
                             ({"sizes": 3}, "x.sizes=3: must be a list of integers > 0"),
-                            ({"path": 3}, "x.path=3: must be a string \\(or null\\)"),
+                            ({"path": 2.5}, "x.path=2.5: must be a string \\(or null\\)"),
                             ({"inner": {"k": 0}}, "x.inner.k=0: must be an integer >= 1"),
                             ({"inner": {"j": 0}}, "x.inner.j: unknown setting; x.inner has k")):
         with pytest.raises(ConfigError, match="^" + message):

@@ -98,6 +98,12 @@ def test_plugins_settings_lists_each_setting_with_its_range():
     assert out.returncode == 0, out.stderr
     assert "    grid = 20  (an integer >= 2)" in out.stdout  # appearance
     assert '    frame = "convention"  (one of convention, project)' in out.stdout  # mesh backbone
+    assert "    input_res = 512  (an integer >= 16)" in out.stdout  # the top level's
+    rows = json.loads(_cli("plugins", "--json", "--settings").stdout)
+    assert rows[0]["kind"] == "run" and {"key": "seed", "default": 0, "accepts": "an integer >= 0",
+                                         "doc": rows[0]["settings"][5]["doc"]} in rows[0]["settings"]
+    grid = [s for r in rows if r["name"] == "appearance" for s in r["settings"] if s["key"] == "grid"]
+    assert grid and grid[0]["default"] == 20
 
 
 def test_enhancer_needing_views_is_refused_before_the_backbone_runs(tmp_path):

@@ -87,10 +87,11 @@ def test_refused_and_failed_runs_keep_the_previous_outputs_or_none(tmp_path, inp
     (the previous run's were removed when it started, its own when it failed)."""
     run = tmp_path / "run"
     assert run_cli(run, mesh_args(inputs)).returncode == 0
-    before = {p: (run / p).read_bytes() for p in _outputs(run) if p != "cli.log"}
+    before = {p: (run / p).read_bytes() for p in _outputs(run)}
+    assert b"stage 0 backbone" in before["cli.log"]
     refused = run_cli(run, mesh_args(inputs, **{"enhancers.appearance.grid": "abc"}))
     assert refused.returncode == 2
-    assert {p: (run / p).read_bytes() for p in before} == before
+    assert {p: (run / p).read_bytes() for p in before} == before  # cli.log too: opened at the first log line
     failed = run_cli(run, mesh_args(inputs, enhancers="[appearance]", **{"enhancers.appearance.lr": "3e37"}))
     assert failed.returncode == 2 and "the loss is inf" in failed.stderr
     assert _outputs(run) == {"cli.log", MANIFEST}
@@ -116,6 +117,15 @@ def test_run_dir_in_process(tmp_path):
     assert image.read_bytes() == b"x"
     RunDir(run_dir).prepare()
     assert not (run_dir / "stages").exists() and (run_dir / "row.png").exists()
+
+
+def test_run_dir_inside_a_backbone_folder_that_does_not_exist_yet(tmp_path):
+    """A backbone's output folder (run mode writes it later) is an input folder already."""
+    outputs = tmp_path / "tool_out"
+    with pytest.raises(Exception, match="is an input folder"):
+        RunDir(outputs / "0", (), folders=(str(outputs),)).check()
+    assert not outputs.exists()
+    RunDir(tmp_path / "run", (), folders=(str(outputs),)).check()
 
 
 @pytest.mark.slow

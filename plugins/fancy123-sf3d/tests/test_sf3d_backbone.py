@@ -131,6 +131,16 @@ def test_sf3d_runs_every_applicable_enhancer(tmp_path, lion):
     assert result.state.mesh.vertex_colors is not None and torch.isfinite(result.state.mesh.vertices).all()
 
 
+def test_sf3d_run_dir_inside_its_outputs_is_refused_and_the_mesh_kept(tmp_path, lion):
+    """SF3D writes mesh.glb, as the run does: a run directory in SF3D's folder would replace it."""
+    write_sample(tmp_path / "0", lion, views=False)
+    before = (tmp_path / "0" / "mesh.glb").read_bytes()
+    for run_dir in (tmp_path / "0", tmp_path / "new"):
+        with pytest.raises(InputError, match="is an input folder"):
+            run_pipeline(compose_run(f"backbone.outputs={tmp_path}", "enhancers=[]"), out_dir=run_dir)
+    assert (tmp_path / "0" / "mesh.glb").read_bytes() == before and not (tmp_path / "new").exists()
+
+
 def test_sf3d_without_views_file(tmp_path, lion):
     write_sample(tmp_path / "0", lion, views=False)
     with pytest.raises(InputError, match=r"fancy123_views\.png: not found; SF3D saves no multiview images") as err:
