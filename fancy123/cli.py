@@ -130,18 +130,57 @@ def run_dir_error_line(exc: OSError) -> str:
     return f"hydra.run.dir: cannot write the run directory{where} ({exc.strerror or exc}); choose another hydra.run.dir"
 
 
-def run_hydra_app(config_name: str, task: Callable[[Any, str], Any], prog: str) -> None:
+def sweep_jobs() -> tuple[list[list[str]], set[str]]:
+    """The overrides of every job of this multirun as the basic sweeper expands the command
+    line's (none for another sweeper: it picks its jobs as it goes), ``hydra.*`` ones left out,
+    and the swept keys."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra._internal.utils import get_args_parser
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    if not str(HydraConfig.get().sweeper.get("_target_", "")).endswith("BasicSweeper"):
+        return [], set()
+    args, _ = get_args_parser().parse_known_args(sys.argv[1:])
+    parsed = [o for o in OverridesParser.create().parse_overrides(args.overrides or [])
+              if not o.key_or_group.startswith("hydra")]
+    swept = {o.key_or_group for o in parsed if o.is_sweep_override()}
+    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch], swept
+
+
+def check_sweep(config_name: str, check: Callable[[Any], Any]) -> None:
+    """Before a multirun's first job: ``check(cfg)`` on every job's composed config, so a bad
+    value in any job stops the sweep before job 0 computes anything (the error names the job
+    by its swept values)."""
+    from hydra import compose
+
+    jobs, swept = sweep_jobs()
+    for num, overrides in enumerate(jobs):
+        try:
+            check(compose(config_name, overrides=overrides))
+        except USER_ERRORS as exc:
+            values = " ".join(o for o in overrides if o.lstrip("+~").split("=", 1)[0] in swept)
+            raise type(exc)(f"multirun job {num} ({values}): {exc}") from None
+
+
+def run_hydra_app(config_name: str, task: Callable[[Any, str], Any], prog: str,
+                  check: Callable[[Any], Any] | None = None) -> None:
     """Compose ``conf/<config_name>.yaml`` with Hydra (CLI overrides, multirun) and call
-    ``task(cfg, run_dir)`` per job; every user error is one line on stderr and exit code 2."""
+    ``task(cfg, run_dir)`` per job; every user error is one line on stderr and exit code 2.
+    ``check(cfg)``: raises for bad settings; a multirun runs it on every job before the first."""
     import hydra
     from hydra.core.hydra_config import HydraConfig
     from hydra.errors import HydraException
+    from hydra.types import RunMode
     from omegaconf.errors import OmegaConfBaseException
 
     @hydra.main(config_path="conf", config_name=config_name, version_base="1.3")
     def _run(cfg) -> None:
         try:
-            task(cfg, HydraConfig.get().runtime.output_dir)
+            hc = HydraConfig.get()
+            if check is not None and hc.mode == RunMode.MULTIRUN and str(hc.job.get("num", 0)) == "0":
+                check_sweep(config_name, check)
+            task(cfg, hc.runtime.output_dir)
         except USER_ERRORS as exc:
             report_error(exc, _hydra_verbose(), prog)
 
@@ -235,6 +274,11 @@ def _run_task(cfg, run_dir: str) -> None:
     run_pipeline(cfg, run_dir)
 
 
+def _check_task(cfg) -> None:
+    from .pipeline import check_input_paths, plan_run
+    check_input_paths(plan_run(cfg))
+
+
 GROUP_KINDS = {"backbone": "backbone", "enhancers": "enhancer", "renderer": "renderer"}
 
 
@@ -278,7 +322,7 @@ def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "plugins":
         sys.exit(plugins_command(sys.argv[2:]))
     precheck(sys.argv[1:], "fancy123")
-    guard_interrupt(lambda: run_hydra_app("config", _run_task, "fancy123"), "fancy123")
+    guard_interrupt(lambda: run_hydra_app("config", _run_task, "fancy123", _check_task), "fancy123")
 
 
 if __name__ == "__main__":

@@ -25,3 +25,10 @@ def test_every_job_of_a_multirun_is_checked(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 2 and "enhancers.unproject.erode_px=-1: must be an integer >= 0" in out.stderr
     assert "Traceback" not in out.stderr and not list((tmp_path / "sweep").rglob("*.glb"))
+    # a bad value in a later job stops the sweep before the first job computes anything
+    out = subprocess.run([sys.executable, "-m", "fancy123.cli", "-m", f"hydra.sweep.dir={tmp_path / 'sweep2'}",
+                          *small, "enhancers=[unproject]", "enhancers.unproject.erode_px=1,-2"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and "multirun job 1 (" in out.stderr, out.stderr
+    assert "enhancers.unproject.erode_px=-2: must be an integer >= 0" in out.stderr
+    assert not list((tmp_path / "sweep2").rglob("*.glb")) and not list((tmp_path / "sweep2").rglob("cli.log"))
