@@ -116,7 +116,7 @@ def run(backbone: str | None = None, enhancers: Sequence[str] | None = None, out
         backbone: the backbone's name (``"simulated"``, ``"mesh"``, a plugin's); None: the
             config's default (``simulated``).
         enhancers: enhancer names in run order (``[]`` runs none); None: the config's default
-            (``["unproject", "appearance"]``).
+            (``["appearance", "fidelity"]``).
         out_dir: the run directory: the final ``mesh.glb``, stage meshes, ``report.png`` and
             ``config.resolved.yaml`` are written there, as by the CLI (``output.*`` decides
             which). None: nothing is written.

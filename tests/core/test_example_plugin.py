@@ -43,3 +43,14 @@ def test_example_config_is_checked_and_its_preset_composes():
     assert name == "example_sharpen" and settings == SharpenConfig(amount=1.5, iterations=3)
     with pytest.raises(ConfigError, match="^enhancers.example_sharpen.amount=9.0: must be a finite number >= 0 and <= 4$"):
         plan_run(compose_with("enhancers=[example_sharpen]", "enhancers.example_sharpen.amount=9.0"))
+
+
+def test_listing_the_example_plugin_does_not_load_torch():
+    """docs/plugins.md: the registry imports plugin modules at start; the example keeps torch out."""
+    import os
+    import subprocess
+    import sys
+    code = "import sys; from fancy123.registry import build_registry; build_registry(); print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "FANCY123_PLUGINS": "example"})
+    assert out.returncode == 0 and out.stdout.strip() == "False", out.stderr

@@ -12,12 +12,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-
-import torch
+from typing import TYPE_CHECKING
 
 import fancy123
 from fancy123.config import param
-from fancy123.state import InputError, State
+
+if TYPE_CHECKING:  # torch loads when the enhancer runs, not when the registry imports this module
+    import torch
+
+    from fancy123.state import State
 
 
 @dataclass
@@ -30,6 +33,8 @@ class SharpenConfig:
 
 def vertex_neighbour_mean(values: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
     """Mean of each vertex's one-ring neighbours. values (V, C), faces (F, 3) int64 -> (V, C)."""
+    import torch
+
     edges = torch.cat([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     edges = torch.cat([edges, edges.flip(1)])
     total = torch.zeros_like(values).index_add_(0, edges[:, 0], values[edges[:, 1]])
@@ -41,6 +46,8 @@ def vertex_neighbour_mean(values: torch.Tensor, faces: torch.Tensor) -> torch.Te
 def sharpen(state: State, cfg: SharpenConfig, ctx) -> State:
     """Unsharp mask: colour + amount * (colour - blurred colour), ``iterations`` blur rounds.
     ``cfg``: the validated settings (checked before the backbone runs)."""
+    from fancy123.state import InputError
+
     mesh = state.mesh
     if mesh.vertex_colors is None:
         raise InputError("example_sharpen needs vertex colours; run an enhancer that makes them first "
