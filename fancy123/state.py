@@ -12,6 +12,9 @@ import torch
 from .cameras import Cameras
 from .errors import InputError  # noqa: F401  (re-exported: components raise it from here)
 
+# Largest accepted |coordinate|: areas and normals square coordinates, and float32 ends near 3e38.
+MAX_COORDINATE = 1e15
+
 
 @dataclass
 class Mesh:
@@ -81,6 +84,10 @@ class Mesh:
         if not torch.isfinite(self.vertices).all():
             bad = int((~torch.isfinite(self.vertices)).any(-1).sum())
             raise InputError(f"{source}: {bad} vertices are NaN or infinite")
+        largest = float(self.vertices.abs().max())
+        if largest > MAX_COORDINATE:  # squared in areas and normals: beyond float32's range
+            raise InputError(f"{source}: coordinates up to {largest:.3g}, beyond {MAX_COORDINATE:.0e}, overflow float32 "
+                             "areas and normals; rescale the mesh (a unit bounding box is what backbones write)")
         if int(self.faces.min()) < 0 or int(self.faces.max()) >= self.num_vertices:
             raise InputError(f"{source}: face indices out of range [0, {self.num_vertices}) "
                              f"(min {int(self.faces.min())}, max {int(self.faces.max())})")

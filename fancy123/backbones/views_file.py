@@ -44,9 +44,14 @@ def views_paths(folder: str | os.PathLike) -> tuple[Path, Path]:
 
 
 def has_views(folder: str | os.PathLike) -> bool:
-    """Whether ``folder`` holds both parts of the views file."""
+    """Whether ``folder`` holds both parts of the views file; InputError naming the missing part
+    when it holds only one (half a views file is a copy gone wrong, not "no views")."""
     png, js = views_paths(folder)
-    return png.is_file() and js.is_file()
+    if png.is_file() != js.is_file():
+        have, missing = (png, js) if png.is_file() else (js, png)
+        raise InputError(f"{missing}: not found beside {have.name} (the views file is the pair {VIEWS_PNG} + "
+                         f"{VIEWS_JSON}); restore it, or set backbone.views=false to import without views")
+    return png.is_file()
 
 
 def write_views(folder: str | os.PathLike, tiles: torch.Tensor, elevations, azimuths, distance: float, *,
@@ -117,6 +122,8 @@ def read_views(folder: str | os.PathLike, tool: str, device=None) -> Views:
     azimuths = _numbers(meta, "azimuths", js, n)
     center = _numbers(meta, "center", js, 3) if "center" in meta else [0.0, 0.0, 0.0]
     background = _numbers(meta, "background", js, 3) if "background" in meta else [1.0, 1.0, 1.0]
+    if not all(0.0 <= b <= 1.0 for b in background):
+        raise InputError(f"{js}: 'background' must be an RGB colour in [0, 1], got {background}")
     distance = _number(meta, "distance", js)
     fov = None if meta.get("fov_y_deg") is None else _number(meta, "fov_y_deg", js)
     extent = None if meta.get("ortho_extent") is None else _number(meta, "ortho_extent", js)

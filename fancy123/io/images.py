@@ -195,15 +195,18 @@ def load_mv_views(path: str | os.PathLike, conv: Convention) -> torch.Tensor:
         img = read_image(path)
         rows, cols = conv.grid
         if img.shape[0] % rows or img.shape[1] % cols or img.shape[0] // rows != img.shape[1] // cols:
-            want = f"{cols * conv.view_res} wide x {rows * conv.view_res} high"
+            # view_res 0: a layout that fixes no tile size (a views file), only the tiles' shape
+            want = (f"{cols * conv.view_res} wide x {rows * conv.view_res} high" if conv.view_res > 0
+                    else f"width {cols}/{rows} of the height")
             raise InputError(f"{path}: MV grid is {img.shape[1]} wide x {img.shape[0]} high; convention "
                              f"{conv.name!r} expects {rows} rows x {cols} columns of square tiles ({want})")
         raw = split_grid(_opaque_as_rgb(img), rows, cols)
     if raw.shape[1] != raw.shape[2]:
         raise InputError(f"{path}: view images must be square, got {raw.shape[2]} x {raw.shape[1]}")
     if raw.shape[1] < MIN_TILE_PX:
+        writes = f" (convention {conv.name!r} writes {conv.view_res} px tiles)" if conv.view_res > 0 else ""
         raise InputError(f"{path}: MV tiles are {raw.shape[2]} x {raw.shape[1]} px; the smallest accepted is "
-                         f"{MIN_TILE_PX} x {MIN_TILE_PX} (convention {conv.name!r} writes {conv.view_res} px tiles)")
+                         f"{MIN_TILE_PX} x {MIN_TILE_PX}{writes}")
     if raw.shape[-1] == 3:
         _check_border(raw, conv, path)
         tiles = torch.cat([raw, alpha_from_background(raw, conv.background)[..., None]], -1)

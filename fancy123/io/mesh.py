@@ -105,6 +105,8 @@ def load_mesh(path: str | os.PathLike, device=None) -> Mesh:
         raise InputError(f"{path}: is a folder, not a mesh file")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"{path}: unsupported mesh format {path.suffix!r} (use one of {sorted(MESH_SUFFIXES)})")
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: the file is empty (0 bytes); write it again")
     try:
         if path.suffix.lower() == ".obj":
             loaded = _load_obj(path)

@@ -72,10 +72,18 @@ def test_refusals_are_one_line(tmp_path, lion):
     assert "'distance' must be a positive number" in broken(distance=-1)
     assert "not a fancy123 views file" in broken(format="other")
     assert "version 7" in broken(version=7)
+    assert "'background' must be an RGB colour in [0, 1]" in broken(background=[300, 1, 1])
     (tmp_path / VIEWS_JSON).write_text("{")
     with pytest.raises(InputError, match="not a readable JSON file"):
         read_views(tmp_path, "Tool")
     (tmp_path / VIEWS_JSON).write_text(json.dumps({**meta, "elevations": [0.0] * 3, "azimuths": [0.0] * 3}))
-    with pytest.raises(InputError, match="expects 1 rows x 3 columns"):  # the PNG holds 2 tiles
-        read_views(tmp_path, "Tool")
+    with pytest.raises(InputError, match=r"expects 1 rows x 3 columns of square tiles \(width 3/1 of the height\)"):
+        read_views(tmp_path, "Tool")  # the PNG holds 2 tiles
     assert (tmp_path / VIEWS_PNG).is_file()
+    # half a views file is refused, not taken for "no views"
+    assert has_views(tmp_path)
+    (tmp_path / VIEWS_JSON).unlink()
+    with pytest.raises(InputError, match=r"fancy123_views\.json: not found beside fancy123_views\.png"):
+        has_views(tmp_path)
+    (tmp_path / VIEWS_PNG).unlink()
+    assert not has_views(tmp_path)

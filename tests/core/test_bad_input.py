@@ -301,6 +301,9 @@ mesh_case("zero-based indices", "zero.obj", TRI + "f 0 1 2\n", ["line 4", "one-b
 mesh_case("cut short in a face line", "cut.obj", TRI + "v 1 1 0\nf 1 2 3\nf 2 4", ["line 6", "cut short"])
 mesh_case("index out of range", "range.obj", TRI + "f 1 2 9\n", ["range"])
 mesh_case("NaN vertex", "nan.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", ["NaN"])
+mesh_case("coordinates beyond float32 products", "huge.obj", "v 0 0 0\nv 1e30 0 0\nv 0 1e30 0\nf 1 2 3\n",
+          ["1e+30", "rescale"])
+mesh_case("empty GLB", "empty.glb", b"", ["empty (0 bytes)"])
 mesh_case("every face degenerate", "flat.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n", ["zero area"])
 mesh_case("empty OBJ", "empty.obj", "", [])
 mesh_case("garbage GLB", "garbage.glb", b"\x00\x01 not a glb", ["cannot read mesh"])

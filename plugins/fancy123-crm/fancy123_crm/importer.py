@@ -48,7 +48,11 @@ def load_zipped_obj(path: Path) -> Mesh:
                 if Path(name).is_absolute() or ".." in Path(name).parts:
                     raise InputError(f"{path}: unsafe member name {name!r}")
             zf.extractall(tmp)
-            return load_mesh(Path(tmp) / objs[0])
+            try:
+                return load_mesh(Path(tmp) / objs[0])
+            except InputError as exc:  # it names the extracted copy, gone when this returns
+                raise InputError(str(exc).replace(str(Path(tmp) / objs[0]), f"{path} ({objs[0]})")
+                                 .replace(str(Path(tmp)), str(path))) from None
     except zipfile.BadZipFile as exc:
         raise InputError(f"{path}: not a zip archive ({exc})") from None
 

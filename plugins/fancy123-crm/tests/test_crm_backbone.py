@@ -121,6 +121,13 @@ def test_missing_or_broken_files_are_clear_errors(tmp_path):
     (tmp_path / "output3d.zip").write_bytes(b"not a zip")
     with pytest.raises(InputError, match="output3d.zip: not a zip archive"):
         import_sample(CRMConfig(outputs=str(tmp_path)))
+    # a broken OBJ inside the zip is named by the zip (the extracted copy is gone by then)
+    with zipfile.ZipFile(tmp_path / "output3d.zip", "w") as zf:
+        zf.writestr("mesh.obj", "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
+    with pytest.raises(InputError, match=r"output3d.zip \(mesh.obj\): 1 vertices are NaN") as err:
+        from fancy123_crm.importer import load_zipped_obj
+        load_zipped_obj(tmp_path / "output3d.zip")
+    assert str(tmp_path / "output3d.zip") in str(err.value)
 
 
 def test_run_mode_error_paths(tmp_path, monkeypatch):
