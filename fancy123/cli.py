@@ -307,10 +307,39 @@ def check_component_overrides(argv: list[str]) -> str | None:
     return None
 
 
-def precheck(argv: list[str], prog: str) -> None:
-    """Exit 2 with one line when the overrides name components nobody registered."""
+def check_run_dir_overrides(argv: list[str]) -> str | None:
+    """An error line when ``hydra.run.dir=`` on the command line is refused for the input paths
+    given beside it (:meth:`RunDir.check_inputs`), before Hydra writes ``.hydra/`` into it; the
+    run checks the composed config again (paths from presets, multirun job folders)."""
+    if "-m" in argv or "--multirun" in argv:
+        return None
+    values = {}
+    for arg in argv:
+        key, sep, value = arg.lstrip("+~").partition("=")
+        if sep:
+            values[key] = value.strip("'\"")
+    run = values.get("hydra.run.dir")
+    if not run or "${" in run:
+        return None
+    from .io.rundir import RunDir
+    from .pipeline import INPUT_FOLDERS, PATH_SETTINGS
+
+    def given(keys):
+        return [values[k] for k in keys if values.get(k) not in (None, "", "null")]
+    inputs = given([k for name in PATH_SETTINGS for k in (name, f"backbone.{name}")])
+    folders = given([f"backbone.{name}" for name in INPUT_FOLDERS])
     try:
-        problem = check_component_overrides(argv)
+        RunDir(run, inputs, "hydra.run.dir", folders).check_inputs()
+    except InputError as exc:
+        return str(exc)
+    return None
+
+
+def precheck(argv: list[str], prog: str) -> None:
+    """Exit 2 with one line when the overrides name components nobody registered, or a
+    ``hydra.run.dir`` that the input paths beside it rule out."""
+    try:
+        problem = check_component_overrides(argv) or check_run_dir_overrides(argv)
     except PluginError as exc:
         problem = str(exc)
     if problem:

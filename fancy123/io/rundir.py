@@ -84,21 +84,8 @@ class RunDir:
     def check(self) -> None:
         """Raise InputError (one line naming the path and the fix) when the run could not write
         its outputs, or would replace or delete one of its inputs."""
+        self.check_inputs()
         where = f"{self.key}={self.path}"
-        if self.path.exists() and not self.path.is_dir():
-            raise InputError(f"{where}: is a file, not a directory; choose another {self.key}")
-        previous = set(self.previous_outputs())
-        for inp in self.inputs:
-            if self._is_output_path(inp) or inp in previous:
-                raise InputError(f"{inp}: is an input and an output of this run directory (refusing to overwrite "
-                                 f"an input file); copy it elsewhere or choose another {self.key}")
-        for inp in self.inputs + self.folders:
-            if inp in self.folders or inp.is_dir():
-                if _inside(self.path, inp):
-                    raise InputError(f"{where}: is an input folder ({inp}) or inside one; choose another {self.key}")
-            if _inside(inp, self.path):  # outputs and Hydra's files would land among the inputs
-                raise InputError(f"{where}: holds an input ({inp}); choose another {self.key} (a new or empty "
-                                 "folder, e.g. outputs/<name>)")
         stages = self.path / STAGES
         if stages.exists() and not stages.is_dir():
             raise InputError(f"{stages}: is a file where the run writes its stage meshes; move it or choose "
@@ -114,6 +101,26 @@ class RunDir:
             os.unlink(probe)
         except OSError as exc:
             raise InputError(f"{where}: cannot write there ({exc.strerror or exc}); choose another {self.key}") from None
+
+    def check_inputs(self) -> None:
+        """The part of :meth:`check` about the inputs, which writes nothing (the CLI runs it before
+        Hydra writes ``.hydra/``): InputError when the directory is a file, would write over an
+        input, holds one, or lies in an input folder."""
+        where = f"{self.key}={self.path}"
+        if self.path.exists() and not self.path.is_dir():
+            raise InputError(f"{where}: is a file, not a directory; choose another {self.key}")
+        previous = set(self.previous_outputs())
+        for inp in self.inputs:
+            if self._is_output_path(inp) or inp in previous:
+                raise InputError(f"{inp}: is an input and an output of this run directory (refusing to overwrite "
+                                 f"an input file); copy it elsewhere or choose another {self.key}")
+        for inp in self.inputs + self.folders:
+            if inp in self.folders or inp.is_dir():
+                if _inside(self.path, inp):
+                    raise InputError(f"{where}: is an input folder ({inp}) or inside one; choose another {self.key}")
+            if _inside(inp, self.path):  # outputs and Hydra's files would land among the inputs
+                raise InputError(f"{where}: holds an input ({inp}); choose another {self.key} (a new or empty "
+                                 "folder, e.g. outputs/<name>)")
 
     # -- run start ----------------------------------------------------------------------
     def prepare(self) -> list[Path]:

@@ -137,3 +137,14 @@ def test_demo_mesh_is_byte_identical_across_runs(tmp_path):
         assert out.returncode == 0, out.stderr[-2000:]
         meshes.append((tmp_path / name / "mesh.glb").read_bytes())
     assert meshes[0] == meshes[1]
+
+
+def test_run_dir_refused_from_the_command_line_gets_no_hydra_folder(tmp_path, inputs):
+    """hydra.run.dir holding an input given beside it is refused before Hydra writes .hydra/ there."""
+    run = tmp_path / "pictures"
+    run.mkdir()
+    pic = run / "in.png"
+    pic.write_bytes(inputs["input"].read_bytes())
+    out = run_cli(run, mesh_args(inputs, input=pic))
+    assert out.returncode == 2 and "holds an input" in out.stderr, out.stderr
+    assert sorted(p.name for p in run.iterdir()) == ["in.png"]
