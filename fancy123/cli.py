@@ -115,7 +115,10 @@ def hydra_error_line(exc: BaseException) -> str:
     if "Available options" in str(exc):  # a missing group option: name the available ones
         start = next(i for i, ln in enumerate(lines) if ln.startswith("Available options"))
         options = [ln for ln in lines[start + 1:] if not ln.startswith(("Config search path", "provider="))]
-        return f"{lines[0]}; available: {', '.join(options)}"
+        hint = ""
+        if "hydra/launcher" in lines[0]:  # the extras' launchers are separate packages
+            hint = ' (the Ray and SLURM launchers: pip install "fancy123[ray]" or "fancy123[slurm]")'
+        return f"{lines[0]}; available: {', '.join(options)}{hint}"
     return "; ".join(lines[:2]) or type(exc).__name__
 
 
@@ -327,7 +330,7 @@ def check_run_dir_overrides(argv: list[str]) -> str | None:
     def given(keys):
         return [values[k] for k in keys if values.get(k) not in (None, "", "null")]
     inputs = given([k for name in PATH_SETTINGS for k in (name, f"backbone.{name}")])
-    folders = given([f"backbone.{name}" for name in INPUT_FOLDERS])
+    folders = given([f"backbone.{name}" for name in INPUT_FOLDERS] + ["data.root", "data.inputs"])  # eval's too
     try:
         RunDir(run, inputs, "hydra.run.dir", folders).check_inputs()
     except InputError as exc:

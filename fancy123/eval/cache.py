@@ -9,10 +9,11 @@ A row is reused only when nothing it depends on changed:
   resumed runs share rows;
 - ``object``: the name and a digest of the contents of every file in the object's folder;
 - ``outputs`` (a backbone's real outputs, import mode): the contents of the object's sample
-  files under ``backbone.outputs`` and of its input picture under ``data.inputs``;
+  files under ``backbone.outputs``, of its input picture under ``data.inputs`` and of the
+  pictures' ``inputs.json`` (their camera);
 - ``code``: :func:`code_version`, the package version with a digest of its source, plus the
   versions of the libraries that compute the numbers and the source of plugin components the
-  run uses;
+  run uses (every ``*.py`` and ``*.yaml`` of each such plugin's package);
 - ``weights``: path, size and modification time of every network file the metrics read
   (``weight_files()`` of each metric; large files, so not read whole).
 """
@@ -23,6 +24,7 @@ import hashlib
 import importlib.metadata
 import inspect
 import json
+import sys
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -101,6 +103,19 @@ def weight_fingerprint(metrics: dict) -> dict[str, list]:
     return out
 
 
+def _package_files(target, source: Path) -> tuple[list[Path], Path]:
+    """The ``*.py`` and ``*.yaml`` files of the top-level package that defines ``target`` (a
+    plugin's importer and convention modules count, not only the file it is defined in), and
+    that package's folder; ``[source]`` for a module outside any package."""
+    top = sys.modules.get(str(getattr(target, "__module__", "") or "").split(".")[0])
+    init = Path(getattr(top, "__file__", "") or "")
+    if init.name != "__init__.py":
+        return [source], source.parent
+    folder = init.parent
+    files = sorted(p for ext in ("*.py", "*.yaml") for p in folder.rglob(ext) if "__pycache__" not in p.parts)
+    return files, folder
+
+
 def plugin_sources(cfg: DictConfig, registry: Registry, metrics: list[str]) -> dict[str, str]:
     """Digest of the source file of each component the run uses that lives outside this package
     (a plugin's backbone, enhancers, renderer, metrics); built-ins are in :func:`code_version`."""
@@ -117,7 +132,7 @@ def plugin_sources(cfg: DictConfig, registry: Registry, metrics: list[str]) -> d
         except (TypeError, OSError):  # no Python source (a C extension, a REPL object): the name only
             continue
         if source.is_file() and PACKAGE_DIR not in source.resolve().parents:
-            out[f"{kind}/{name}"] = _files_digest([source], source.parent)
+            out[f"{kind}/{name}"] = _files_digest(*_package_files(target, source))
     return out
 
 
@@ -148,11 +163,13 @@ def key_parts(shared: dict, name: str, obj_dir: Path) -> dict:
     return {**shared, "object": _digest([name, object_digest(obj_dir)])}
 
 
-def outputs_digest(name: str, outputs: Path, files: list[Path], picture: Path) -> str:
+def outputs_digest(name: str, outputs: Path, files: list[Path], picture: Path, meta: Path | None = None) -> str:
     """The ``outputs`` part of an imported backbone's key: the contents of the object's sample
-    ``files`` (paths relative to ``outputs``) and of its input ``picture``."""
+    ``files`` (paths relative to ``outputs``), of its input ``picture`` and of the pictures'
+    ``meta`` file (``inputs.json``: the input camera that evaluation reads)."""
     seen = _files_digest([picture], picture.parent) if picture.is_file() else "no picture"
-    return _digest([name, _files_digest(sorted(files), Path(outputs)), seen])
+    camera = _files_digest([meta], meta.parent) if meta is not None and meta.is_file() else "no inputs file"
+    return _digest([name, _files_digest(sorted(files), Path(outputs)), seen, camera])
 
 
 def cache_key(parts: dict) -> str:

@@ -17,7 +17,14 @@ def main() -> None:
     from ..cli import precheck, run_hydra_app
 
     precheck(sys.argv[1:], "fancy123-eval")
-    run_hydra_app("eval_config", _evaluate_task, "fancy123-eval")
+    run_hydra_app("eval_config", _evaluate_task, "fancy123-eval", _check_task)
+
+
+def _check_task(cfg) -> None:
+    from ..registry import build_registry
+    from .runner import _with_first_sample, check_settings
+    registry = build_registry()
+    check_settings(_with_first_sample(cfg, registry), registry)
 
 
 def _evaluate_task(cfg, run_dir: str) -> None:

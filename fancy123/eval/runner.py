@@ -21,8 +21,10 @@ from ..pipeline import plan_run, run_pipeline
 from ..registry import Registry, build_registry
 from ..state import InputError
 from . import cache
+from ..io.rundir import _inside
 from .config import DataConfig, EvalConfig
-from .imported import InputSet, MissingOutputs, align_ground_truth, is_import_backbone, read_picture, sample_files
+from .imported import (INPUTS_FILE, InputSet, MissingOutputs, align_ground_truth, is_import_backbone, read_picture,
+                       sample_files)
 from .protocol import Evaluator, camera_azimuth, camera_elevation, on_white, protocol_cameras
 
 log = logging.getLogger(__name__)
@@ -33,7 +35,18 @@ SUMMARY_KEYS = ("psnr", "ssim", "lpips", "lpips_vgg", "clip", "fid", "cd", "fsco
 NOT_AVERAGED = ("object", "stage", "seconds", "faces", "eval_seconds")
 METRIC_KINDS = ("image", "geometry", "normal", "dataset")
 FEATURES = "features.npz"  # per object: the dataset metrics' features, "<metric>/<stage>" and "<metric>/gt"
-GRID_VIEWS = (0, 11)  # (elevation 0, azimuth 0) and (elevation 15, azimuth 135) of the 24 views
+GRID_AZIMUTH = 135.0  # the grid's second view: this far round from the input, at the second elevation
+
+
+def grid_views(protocol: EvalConfig) -> list[tuple[int, str]]:
+    """(index into the protocol's views, label) of the grid's two views: the input view, and the
+    one nearest GRID_AZIMUTH at the second elevation (the first when there is one); with the
+    defaults views 0 and 11 (elevation 15, azimuth 135)."""
+    n = protocol.num_azimuths
+    e = min(1, len(protocol.elevations) - 1)
+    a = round(GRID_AZIMUTH / 360.0 * n) % n
+    el0, el1 = protocol.elevations[0], protocol.elevations[e]
+    return [(0, f"el{el0:g} az0"), (e * n + a, f"el{el1:g} az{360.0 * a / n:g}")]
 TILE = 128
 
 
@@ -42,6 +55,7 @@ def object_names(root: Path, names) -> list[str]:
     if not root.is_dir():
         raise InputError(f"data.root={root} is not a folder of GSO-layout objects")
     if names:
+        names = list(dict.fromkeys(names))  # each object once
         missing = [n for n in names if not (root / n / "model.obj").exists()]
         if missing:
             raise InputError(f"data.root={root} has no object(s) {missing} (each needs <name>/model.obj)")
@@ -73,6 +87,8 @@ def check_settings(cfg: DictConfig, registry: Registry) -> tuple[EvalConfig, Dat
                               f"{', '.join(METRIC_KINDS)}")
     if not data.shard < data.num_shards:
         raise ConfigError(f"data.shard={data.shard}: must be < data.num_shards={data.num_shards}")
+    if not protocol.elevations:
+        raise ConfigError("eval.elevations=[]: give at least one elevation (the protocol's is [0,15,30])")
     return protocol, data
 
 
@@ -182,11 +198,11 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
             holder["truth"] = {} if true_cam is None else {  # the true input camera, for camera_search's columns
                 "input_elevation_true": camera_elevation(true_cam), "input_azimuth_true": camera_azimuth(true_cam)}
             holder["truth"].update(aligned)
-            tiles.extend(_tile(ev.gt_images[v]) for v in GRID_VIEWS)
+            tiles.extend(_tile(ev.gt_images[v]) for v, _ in grid_views(protocol))
         t0 = time.perf_counter()
         scores, renders = holder["ev"].score(record.mesh)
         features.update({f"{m}/{record.name}": f for m, f in holder["ev"].dataset_features(renders).items()})
-        tiles.extend(_tile(renders[v, ..., :3]) for v in GRID_VIEWS)
+        tiles.extend(_tile(renders[v, ..., :3]) for v, _ in grid_views(protocol))
         row = {"object": name, "stage": record.name, **scores, **record.info, **holder["truth"],
                "seconds": record.seconds, "faces": record.mesh.num_faces, "eval_seconds": time.perf_counter() - t0}
         rows.append(row)
@@ -211,7 +227,13 @@ def _cached_rows(obj_out: Path, key: str, parts: dict, needs_features: bool) -> 
     done = obj_out / "result.json"
     if not done.exists():
         return None
-    cached = json.loads(done.read_text())
+    try:
+        cached = json.loads(done.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):  # damaged (e.g. a disk filled mid-write): compute again
+        log.info("%s: recomputing (its result.json cannot be read)", obj_out.name)
+        return None
+    if not isinstance(cached, dict) or "rows" not in cached:
+        return None
     if cached.get("key") != key:
         log.info("%s: recomputing (changed: %s)", obj_out.name,
                  ", ".join(cache.changed_parts(cached.get("key_parts"), parts)))
@@ -231,6 +253,9 @@ def evaluate(cfg: DictConfig, run_dir: Path | str) -> dict:
     if not data.root:
         raise InputError("set data.root=DIR (a folder of GSO-layout objects, e.g. shared/gso)")
     root = Path(data.root)
+    for key, folder in (("data.root", data.root), ("data.inputs", data.inputs)):
+        if folder and _inside(run_dir.resolve(), Path(folder).resolve()):  # outputs among the inputs
+            raise InputError(f"hydra.run.dir={run_dir}: lies inside {key}={folder}; choose a run directory outside it")
     names = object_names(root, data.names)[data.shard::data.num_shards]
     metrics = {m: registry.get("metric", m).obj for m in protocol.metrics}
     dataset = metrics_by_kind(protocol.metrics, registry)["dataset"]
@@ -244,7 +269,8 @@ def evaluate(cfg: DictConfig, run_dir: Path | str) -> dict:
         if inputs is not None:  # the sample's files (none yet in run mode) and its input picture
             outputs = Path(cfg.backbone.get("outputs") or ".")
             files = sample_files(outputs, name) if cfg.backbone.get("outputs") else []
-            parts["outputs"] = cache.outputs_digest(name, outputs, files, inputs.picture(name))
+            parts["outputs"] = cache.outputs_digest(name, outputs, files, inputs.picture(name),
+                                                    inputs.folder / INPUTS_FILE)
         key = cache.cache_key(parts)
         rows = _cached_rows(obj_out, key, parts, bool(dataset))
         if rows is None:
@@ -267,7 +293,8 @@ def evaluate(cfg: DictConfig, run_dir: Path | str) -> dict:
     summary = summarise(all_rows, len(names), set_scores, metrics=protocol.metrics)
     if skipped:
         summary["skipped"] = skipped
-    write_outputs(run_dir, all_rows, summary, [run_dir / "objects" / n / "row.png" for n in names])
+    write_outputs(run_dir, all_rows, summary, [run_dir / "objects" / n / "row.png" for n in names],
+                  [label for _, label in grid_views(protocol)])
     return summary
 
 
@@ -324,7 +351,8 @@ def summarise(rows: list[dict], n_objects: int, dataset: dict[str, dict[str, flo
     return out
 
 
-def write_outputs(run_dir: Path, rows: list[dict], summary: dict, row_images: list[Path]) -> None:
+def write_outputs(run_dir: Path, rows: list[dict], summary: dict, row_images: list[Path],
+                  views: list[str] = ("el0 az0", "el15 az135")) -> None:
     keys = ["object", "stage"] + [k for k in SUMMARY_KEYS if any(k in r for r in rows)] + ["seconds", "faces"]
     extra = sorted({k for r in rows for k in r} - set(keys) - {"eval_seconds"})  # diagnostics, plugin metrics
     with atomic_write(run_dir / "per_object.csv") as tmp, open(tmp, "w", newline="") as fh:
@@ -336,7 +364,7 @@ def write_outputs(run_dir: Path, rows: list[dict], summary: dict, row_images: li
     with atomic_write(run_dir / "summary.md") as tmp:
         tmp.write_text(summary_markdown(summary))
     stages = list(dict.fromkeys(r["stage"] for r in rows))
-    labels = ["input", "GT el0 az0", "GT el15 az135"] + [f"{s} {v}" for s in stages for v in ("el0 az0", "el15 az135")]
+    labels = ["input"] + [f"GT {v}" for v in views] + [f"{s} {v}" for s in stages for v in views]
     grid = grid_image([p for p in row_images if p.exists()], labels)
     if grid is not None:
         with atomic_write(run_dir / "grid.png") as tmp:

@@ -99,6 +99,35 @@ def test_each_dependency_of_a_row_recomputes_it(tmp_path, lion_root, computed, w
     assert computed(cfg, run)[0] == ["lion"]
     assert computed(cfg, run)[0] == []
 
+    # a damaged result.json is computed again, not a crash
+    (run / "objects" / "lion" / "result.json").write_text('{"key": ')
+    assert computed(cfg, run)[0] == ["lion"]
+
+    # a run directory inside the data it reads is refused
+    with pytest.raises(runner.InputError, match="lies inside data.root"):
+        runner.evaluate(cfg, lion_root / "lion" / "eval")
+
+
+def test_a_plugins_whole_package_and_the_pictures_camera_are_in_the_key(tmp_path):
+    """A plugin's importer module (not only the file that defines the registered function) and
+    import mode's inputs.json (the input camera) are part of the key."""
+    import fancy123_example
+    files, folder = cache._package_files(fancy123_example.sharpen, __import__("pathlib").Path(fancy123_example.__file__))
+    assert folder.name == "fancy123_example" and any(p.suffix == ".yaml" for p in files)
+    meta = tmp_path / "inputs.json"
+    meta.write_text('{"azimuth": -30}')
+    pic = tmp_path / "lion.png"
+    pic.write_bytes(b"png")
+    before = cache.outputs_digest("lion", tmp_path, [], pic, meta)
+    meta.write_text('{"azimuth": -10}')
+    assert cache.outputs_digest("lion", tmp_path, [], pic, meta) != before
+
+
+def test_grid_views_follow_the_protocol():
+    from fancy123.eval.config import EvalConfig
+    assert runner.grid_views(EvalConfig()) == [(0, "el0 az0"), (11, "el15 az135")]
+    assert runner.grid_views(EvalConfig(elevations=[0.0], num_azimuths=4)) == [(0, "el0 az0"), (2, "el0 az180")]
+
 
 def test_shards_and_resumed_runs_share_rows(tmp_path, computed):
     root = tmp_path / "data"
