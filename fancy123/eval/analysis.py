@@ -112,11 +112,32 @@ def _no_worse(ours: dict[str, dict], other: dict[str, dict], names: list[str]) -
             for m, higher in NO_WORSE_METRICS.items() if all(m in ours[n] and m in other[n] for n in names)}
 
 
+def protocol_differences(runs: list[Path]) -> list[str]:
+    """The ``eval.*`` settings on which the runs' ``.hydra/config.yaml`` disagree (runs without
+    one are skipped): closures of runs scored under different protocols compare unlike numbers."""
+    import yaml
+
+    protocols = {}
+    for run in dict.fromkeys(runs):
+        path = run / ".hydra" / "config.yaml"
+        if path.is_file():
+            protocols[run] = (yaml.safe_load(path.read_text(encoding="utf-8")) or {}).get("eval") or {}
+    keys = sorted({k for p in protocols.values() for k in p})
+    return [k for k in keys if len({json.dumps(p.get(k), sort_keys=True) for p in protocols.values()}) > 1]
+
+
 def closure_analysis(oracle: StageRef, ghosting: StageRef, ours: StageRef) -> dict:
     """The closure report of three stages (see the module docstring); JSON-ready."""
     from .runner import SUMMARY_KEYS, summarise
 
     refs = dict(zip(ROLES, (oracle, ghosting, ours)))
+    if str(oracle) == str(ghosting):
+        log.warning("closure: --oracle and --ghosting are the same stage (%s): the closures divide by their "
+                    "difference and are NaN; give the oracle run (undistorted, unwarped views)", oracle)
+    differ = protocol_differences([ref.run for ref in refs.values()])
+    if differ:
+        log.warning("closure: the runs were scored with different eval settings (%s); their closures compare "
+                    "unlike numbers", ", ".join(f"eval.{k}" for k in differ))
     cache: dict[Path, list[dict]] = {}
     per_role = {role: stage_rows(ref, cache) for role, ref in refs.items()}
     names = [n for n in per_role["ours"] if n in per_role["oracle"] and n in per_role["ghosting"]]

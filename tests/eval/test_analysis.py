@@ -81,6 +81,27 @@ def test_bad_inputs_stop_with_one_line(runs, tmp_path):
         closure_analysis(StageRef(warped, "backbone"), StageRef(warped, "unproject"), StageRef(warped, "appearance"))
 
 
+
+def test_an_oracle_equal_to_the_ghosting_is_warned_about(runs, caplog):
+    _, warped = runs
+    with caplog.at_level("WARNING"):
+        out = closure_analysis(StageRef(warped, "unproject"), StageRef(warped, "unproject"),
+                               StageRef(warped, "appearance"))
+    assert math.isnan(out["psnr_closure"]) and "--oracle and --ghosting are the same stage" in caplog.text
+
+
+def test_runs_scored_under_different_protocols_are_warned_about(runs, caplog):
+    oracle, warped = runs
+    for run, res in ((oracle, 64), (warped, 48)):
+        (run / ".hydra").mkdir()
+        (run / ".hydra" / "config.yaml").write_text(f"eval:\n  res: {res}\n  elevations: [0, 15, 30]\n")
+    from fancy123.eval.analysis import protocol_differences
+    assert protocol_differences([oracle, warped, warped]) == ["res"]
+    with caplog.at_level("WARNING"):
+        closure_analysis(StageRef(oracle, "unproject"), StageRef(warped, "unproject"), StageRef(warped, "appearance"))
+    assert "different eval settings (eval.res)" in caplog.text
+
+
 def test_stage_ref_parsing(tmp_path):
     assert StageRef.parse("runs/x:appearance", "unproject") == StageRef(Path("runs/x"), "appearance")
     assert StageRef.parse("runs/x", "unproject") == StageRef(Path("runs/x"), "unproject")
