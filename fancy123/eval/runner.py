@@ -257,6 +257,9 @@ def evaluate(cfg: DictConfig, run_dir: Path | str) -> dict:
         if folder and _inside(run_dir.resolve(), Path(folder).resolve()):  # outputs among the inputs
             raise InputError(f"hydra.run.dir={run_dir}: lies inside {key}={folder}; choose a run directory outside it")
     names = object_names(root, data.names)[data.shard::data.num_shards]
+    if not names:
+        log.warning("data.shard=%d of data.num_shards=%d selects no object (fewer objects than shards); "
+                    "the summary is empty", data.shard, data.num_shards)
     metrics = {m: registry.get("metric", m).obj for m in protocol.metrics}
     dataset = metrics_by_kind(protocol.metrics, registry)["dataset"]
     inputs = import_inputs(cfg, registry, data)  # a backbone's real outputs: the pictures they came from
