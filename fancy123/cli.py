@@ -42,6 +42,10 @@ def plugins_command(argv: list[str]) -> int:
         return [{"key": key, "default": default, "accepts": accepts, "doc": doc}
                 for key, default, accepts, doc in documented(config)]
 
+    def print_settings(config) -> None:
+        for row in settings_of(config):
+            print(f"    {row['key']} = {json.dumps(row['default'], default=str)}  ({row['accepts']})  {row['doc']}")
+
     if args.json:
         rows = [{k: v for k, v in c.as_dict().items() if k != "description"} for c in comps]
         if args.settings:  # each component's settings, and the top level's as a row of kind "run"
@@ -53,8 +57,7 @@ def plugins_command(argv: list[str]) -> int:
     else:
         if args.settings:
             print("top-level settings (fancy123 KEY=VALUE):")
-            for row in settings_of(RunConfig):
-                print(f"    {row['key']} = {json.dumps(row['default'], default=str)}  ({row['accepts']})  {row['doc']}")
+            print_settings(RunConfig)
         wn = max(len(c.name) for c in comps)
         wp = max(len(c.plugin) for c in comps)
         for c in comps:
@@ -69,8 +72,7 @@ def plugins_command(argv: list[str]) -> int:
             for name, why in (c.refuses or {}).items():
                 print(f"    refuses {name}: {why}")
             if args.settings and c.config is not None:
-                for row in settings_of(c.config):
-                    print(f"    {row['key']} = {json.dumps(row['default'], default=str)}  ({row['accepts']})  {row['doc']}")
+                print_settings(c.config)
     return 0
 
 

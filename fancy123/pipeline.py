@@ -165,17 +165,20 @@ PATH_SETTINGS = {"input": "file", "mesh": "file", "views": "file or folder", "ob
 INPUT_FOLDERS = ("outputs",)
 
 
+def _path_setting(node, name: str) -> str | None:
+    """The value of setting ``name`` of a checked config or a composed node when it is a set
+    path, else None (also for a required value nobody set)."""
+    try:
+        value = node.get(name) if isinstance(node, DictConfig) else getattr(node, name, None)
+    except Exception:
+        value = None
+    return value if isinstance(value, str) and value else None
+
+
 def input_folders(plan: RunPlan) -> tuple[str, ...]:
     """Resolved paths of the backbone's set ``INPUT_FOLDERS`` settings."""
-    node, out = plan.backbone[1], []
-    for name in INPUT_FOLDERS:
-        try:
-            value = node.get(name) if isinstance(node, DictConfig) else getattr(node, name, None)
-        except Exception:  # a required value nobody set: no folder
-            value = None
-        if isinstance(value, str) and value:
-            out.append(str(Path(value).resolve()))
-    return tuple(out)
+    values = (_path_setting(plan.backbone[1], name) for name in INPUT_FOLDERS)
+    return tuple(str(Path(v).resolve()) for v in values if v)
 
 
 def input_paths(plan: RunPlan) -> list[tuple[str, str, str]]:
@@ -183,14 +186,8 @@ def input_paths(plan: RunPlan) -> list[tuple[str, str, str]]:
     out = []
     for section, node in (("", plan.settings), ("backbone", plan.backbone[1])):
         for name, kind in PATH_SETTINGS.items():
-            if isinstance(node, DictConfig):
-                try:
-                    value = node.get(name)
-                except Exception:  # a required value nobody set: no file
-                    value = None
-            else:
-                value = getattr(node, name, None)
-            if isinstance(value, str) and value:
+            value = _path_setting(node, name)
+            if value:
                 out.append((f"{section}.{name}" if section else name, value, kind))
     return out
 

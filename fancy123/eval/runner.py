@@ -163,6 +163,7 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
     protocol = protocol or validate(cfg.get("eval"), EvalConfig, "eval")
     seed = int(cfg.get("seed", 0))
     kinds = metrics_by_kind(protocol.metrics, registry)
+    views = [v for v, _ in grid_views(protocol)]  # the grid's two views, the same for every stage
     rows: list[dict] = []
     tiles: list[np.ndarray] = []
     features: dict[str, np.ndarray] = {}
@@ -198,11 +199,11 @@ def evaluate_object(cfg: DictConfig, name: str, obj_dir: Path, out_dir: Path,
             holder["truth"] = {} if true_cam is None else {  # the true input camera, for camera_search's columns
                 "input_elevation_true": camera_elevation(true_cam), "input_azimuth_true": camera_azimuth(true_cam)}
             holder["truth"].update(aligned)
-            tiles.extend(_tile(ev.gt_images[v]) for v, _ in grid_views(protocol))
+            tiles.extend(_tile(ev.gt_images[v]) for v in views)
         t0 = time.perf_counter()
         scores, renders = holder["ev"].score(record.mesh)
         features.update({f"{m}/{record.name}": f for m, f in holder["ev"].dataset_features(renders).items()})
-        tiles.extend(_tile(renders[v, ..., :3]) for v, _ in grid_views(protocol))
+        tiles.extend(_tile(renders[v, ..., :3]) for v in views)
         row = {"object": name, "stage": record.name, **scores, **record.info, **holder["truth"],
                "seconds": record.seconds, "faces": record.mesh.num_faces, "eval_seconds": time.perf_counter() - t0}
         rows.append(row)
