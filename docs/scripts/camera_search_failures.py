@@ -59,7 +59,7 @@ def make_rows(cases, root: Path, ctx: StageContext, conv) -> list:
     rows = []
     for name, el in cases:
         res = simulated_backbone({"input_elevation": el, "object": str(root / name), "convention": conv.name}, ctx)
-        true_el = camera_elevation(res.eval_info["input_camera"])
+        true_el = round(camera_elevation(res.eval_info["input_camera"]), 6) + 0.0  # no "-0" in the labels
         true_az = camera_azimuth(res.eval_info["input_camera"])
         fit = search_proxy(res.state.mesh, res.state.views, cfg, ctx.renderer)  # what search_camera searches
         metric = search_metric(cfg.metric, fitted=True)
