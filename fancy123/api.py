@@ -117,8 +117,8 @@ def run(backbone: str | None = None, enhancers: Sequence[str] | None = None, out
             config's default (``simulated``).
         enhancers: enhancer names in run order (``[]`` runs none); None: the config's default
             (``["appearance", "fidelity"]``).
-        out_dir: the run directory: the final ``mesh.glb``, stage meshes, ``report.png`` and
-            ``config.resolved.yaml`` are written there, as by the CLI (``output.*`` decides
+        out_dir: the run directory: the final ``mesh.glb``, stage meshes, ``report.png``,
+            ``turntable.gif`` and ``config.resolved.yaml`` are written there, as by the CLI (``output.*`` decides
             which). None: nothing is written.
         **settings: any other setting, as the CLI's ``key=value``. Top-level ones as keywords
             (``seed=1, device="cpu", input="in.png"``); nested ones as dotted keys through a

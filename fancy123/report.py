@@ -10,15 +10,18 @@ beside that view's target normal map (input column), both as ``(n + 1) / 2`` in 
 """
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import torch
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, PngImagePlugin
 
 from .cameras import Cameras
 from .conventions import get_convention
 from .state import Mesh, StageRecord, State
 
 LABEL_H = 22
+LAYOUT_KEY = "fancy123-report"  # PNG text chunk: the tiles' layout, for the sweep comparison (fancy123.sweep)
 ROWS = ("input view", "side view (el 20, az 150)", "zoom (centre, 2x)", "overlay with input", "difference x3")
 
 
@@ -123,4 +126,28 @@ def make_report(state: State, records: list[StageRecord], res: int = 256, render
             canvas.paste(Image.fromarray((tile * 255 + 0.5).astype(np.uint8)), (c * res, top + r * res))
     for r, name in enumerate(rows):
         draw.text((4, top + r * res + 4), name, fill=(90, 90, 90))
+    canvas.info[LAYOUT_KEY] = json.dumps({"res": res, "top": top, "columns": [c[0] for c in columns],
+                                          "rows": rows})
     return canvas
+
+
+def save_report(image: Image.Image, path) -> None:
+    """Write a :func:`make_report` image as PNG with its layout in a text chunk (``path``: a file
+    or a binary stream)."""
+    info = PngImagePlugin.PngInfo()
+    if LAYOUT_KEY in image.info:
+        info.add_text(LAYOUT_KEY, image.info[LAYOUT_KEY])
+    image.save(path, format="PNG", pnginfo=info)
+
+
+def report_layout(image: Image.Image) -> dict | None:
+    """The layout a saved report carries (``res``, ``top``, ``columns``, ``rows``), or None for a
+    PNG without one (another program's, or a report written before layouts were stored)."""
+    text = getattr(image, "text", {}).get(LAYOUT_KEY) or image.info.get(LAYOUT_KEY)
+    if not text:
+        return None
+    try:
+        layout = json.loads(text)
+        return layout if {"res", "top", "columns", "rows"} <= set(layout) else None
+    except (ValueError, TypeError):
+        return None

@@ -1,5 +1,5 @@
-"""Writes a run's files through the lifecycle hooks: each stage's mesh, the final mesh and
-``report.png``. ``output.frame=backbone`` writes the final mesh (only it) through
+"""Writes a run's files through the lifecycle hooks: each stage's mesh, the final mesh,
+``report.png`` and ``turntable.gif``. ``output.frame=backbone`` writes the final mesh (only it) through
 ``State.backbone_frame``, back in the backbone's own file frame and scale. Every file is written atomically, so a crash leaves no complete-looking mesh;
 the pipeline's run directory (:class:`fancy123.io.rundir.RunDir`) lists them in its manifest
 and refuses any that would replace an input."""
@@ -33,11 +33,18 @@ def fancy123_run_end(state, ctx):
     path = save_mesh(mesh, ctx.out_dir / "mesh.glb")
     log.info("final mesh: %s%s", path, " (backbone frame)" if ctx.output.frame == "backbone" else "")
     if ctx.output.report:
-        from ..report import make_report
+        from ..report import make_report, save_report
         image = make_report(state, state.history, res=ctx.output.report_res, renderer=ctx.renderer)
         with atomic_write(ctx.out_dir / "report.png") as tmp:
-            image.save(tmp, format="PNG")
+            save_report(image, tmp)
         log.info("report: %s", ctx.out_dir / "report.png")
+    if ctx.output.turntable and state.history:
+        from ..turntable import make_turntable, save_gif
+        frames = make_turntable(state, state.history, ctx.output.turntable_frames, ctx.output.report_res,
+                                ctx.renderer)
+        with atomic_write(ctx.out_dir / "turntable.gif") as tmp:
+            save_gif(frames, tmp)
+        log.info("turntable: %s", ctx.out_dir / "turntable.gif")
 
 
 @hookimpl

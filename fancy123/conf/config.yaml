@@ -11,6 +11,9 @@ defaults:
   - _self_
 
 hydra:
+  callbacks:
+    sweep_comparison:   # a multirun's comparison.png: every job's final stage side by side (fancy123.sweep)
+      _target_: fancy123.sweep.SweepComparison
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

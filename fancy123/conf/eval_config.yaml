@@ -10,6 +10,7 @@ defaults:
 output:
   stages: false        # per-object stage meshes (large); the metrics need none
   report: false
+  turntable: false
 
 hydra:
   run:

@@ -4,7 +4,7 @@ and a manifest of what this run wrote.
 * :meth:`RunDir.check` (nothing changes on disk but a probe file): the directory is creatable
   and writable, it holds no input and lies inside no input folder (a backbone's output folder
   counts, whether it exists yet or not), no input lies where this run writes (``mesh.glb``,
-  ``report.png``, ``stages/...``) or among the previous run's outputs, and no directory sits
+  ``report.png``, ``turntable.gif``, ``stages/...``) or among the previous run's outputs, and no directory sits
   where a file goes (or a file where ``stages/`` goes).
 * :meth:`RunDir.prepare`: removes the temporary ``*.part`` files of interrupted writes and every
   file the previous run's ``manifest.json`` lists. Files the project did not write, and
@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
 # Files of the run directory that are not listed in the manifest but belong to every run.
-RUN_FILES = ("mesh.glb", "report.png", "config.resolved.yaml", MANIFEST)
+RUN_FILES = ("mesh.glb", "report.png", "turntable.gif", "config.resolved.yaml", MANIFEST)
 STAGES = "stages"
 PART_SUFFIX = ".part"  # atomic_write's temporary files: .<stem>.<random><suffix>.part
 

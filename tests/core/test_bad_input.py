@@ -86,7 +86,7 @@ def inputs(tmp_path_factory):
 def mesh_args(inputs, **changes) -> dict[str, str]:
     args = {"backbone": "mesh", "backbone.mesh": str(inputs["mesh"]), "backbone.views": str(inputs["views"]),
             "input": str(inputs["input"]), "input_res": "64", "enhancers": "[]", "progress": "false",
-            "output.report": "false"}
+            "output.report": "false", "output.turntable": "false"}
     args.update({k: str(v) for k, v in changes.items()})
     return args
 

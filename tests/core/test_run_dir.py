@@ -62,11 +62,13 @@ def test_next_run_removes_stale_outputs_and_part_files_only(tmp_path, inputs):
     run = tmp_path / "run"
     first = run_cli(run, mesh_args(inputs, enhancers="[unproject,appearance]",
                                    **{"enhancers.appearance.iterations": "2", "output.report": "true",
+                                      "output.turntable": "true", "output.turntable_frames": "2",
                                       "output.report_res": "32"}))
     assert first.returncode == 0, first.stderr
     listed = json.loads((run / MANIFEST).read_text())["outputs"]
     assert set(listed) == {"config.resolved.yaml", "stages/00_backbone.glb", "stages/01_unproject.glb",
-                           "stages/02_appearance.glb", "stages/02_appearance_views.png", "mesh.glb", "report.png"}
+                           "stages/02_appearance.glb", "stages/02_appearance_views.png", "mesh.glb", "report.png",
+                           "turntable.gif"}
     # what an interrupted (killed) write leaves, and files the project did not write
     (run / ".mesh.k1l2m3.glb.part").write_bytes(b"")
     (run / "stages" / ".01_unproject.x9.glb.part").write_bytes(b"half a mesh")
