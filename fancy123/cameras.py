@@ -216,3 +216,15 @@ class Cameras:
         px = torch.stack([(ndc[..., 0] + 1) * 0.5 * w, (1 - ndc[..., 1]) * 0.5 * h], -1)
         depth = -self.to_camera(points)[..., 2]
         return px, depth
+
+
+def camera_azimuth(cameras: Cameras) -> float:
+    """Azimuth (degrees, :func:`camera_position`'s: atan2(x, z)) of the first camera's centre."""
+    eye = cameras.centers[0].double()
+    return float(torch.rad2deg(torch.atan2(eye[0], eye[2])))
+
+
+def camera_elevation(cameras: Cameras) -> float:
+    """Elevation (degrees) of the first camera's centre seen from the origin."""
+    eye = cameras.centers[0].double()
+    return float(torch.rad2deg(torch.asin(eye[1] / eye.norm())))

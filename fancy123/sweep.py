@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,9 +26,11 @@ LABEL_LINE = 14  # pixels per label line
 LABEL_LINES = 3
 
 
-def job_dirs(sweep_dir: Path) -> list[Path]:
-    """The job folders of a sweep that hold a report, by job number (Hydra's ``subdir``)."""
-    found = [p.parent for p in Path(sweep_dir).glob("*/report.png")]
+def job_dirs(sweep_dir: Path, since: float | None = None) -> list[Path]:
+    """The job folders of a sweep that hold a report, by job number (Hydra's ``subdir``);
+    ``since``: only reports written at or after this time (``time.time()``), so that a sweep
+    into a reused folder leaves out the jobs of an earlier one."""
+    found = [p.parent for p in Path(sweep_dir).glob("*/report.png") if since is None or p.stat().st_mtime >= since]
     return sorted(found, key=lambda p: (not p.name.isdigit(), int(p.name) if p.name.isdigit() else 0, p.name))
 
 
@@ -100,12 +103,12 @@ def make_comparison(jobs: list[Path]) -> Image.Image:
     return canvas  # the row names come with the input column, as the reports drew them
 
 
-def write_comparison(sweep_dir: Path) -> Path | None:
-    """Write ``comparison.png`` into ``sweep_dir`` from its jobs' reports; its path, or None when
-    no job has a report."""
+def write_comparison(sweep_dir: Path, since: float | None = None) -> Path | None:
+    """Write ``comparison.png`` into ``sweep_dir`` from its jobs' reports (written ``since``, see
+    :func:`job_dirs`); its path, or None when no job has a report."""
     from .io.atomic import atomic_write
 
-    jobs = job_dirs(sweep_dir)
+    jobs = job_dirs(sweep_dir, since)
     if not jobs:
         return None
     image = make_comparison(jobs)
@@ -122,14 +125,19 @@ except ImportError:  # pragma: no cover - Hydra without callbacks
 
 
 class SweepComparison(Callback):
-    """Hydra callback: :func:`write_comparison` when a multirun ends."""
+    """Hydra callback: :func:`write_comparison` of this sweep's jobs when a multirun ends."""
+
+    started: float | None = None
+
+    def on_multirun_start(self, config, **kwargs) -> None:
+        self.started = time.time() - 1.0  # file times may be rounded down to the second
 
     def on_multirun_end(self, config, **kwargs) -> None:
         sweep_dir = Path(str(config.hydra.sweep.dir))
         try:
-            path = write_comparison(sweep_dir)
+            path = write_comparison(sweep_dir, self.started)
         except Exception as exc:  # the jobs' own outputs are written; a comparison is a bonus
             log.warning("comparison.png not written (%s: %s)", type(exc).__name__, exc)
             return
         if path is not None:
-            log.info("comparison of %d jobs: %s", len(job_dirs(sweep_dir)), path)
+            log.info("comparison of %d jobs: %s", len(job_dirs(sweep_dir, self.started)), path)

@@ -11,26 +11,19 @@ import numpy as np
 import torch
 from PIL import Image, ImageDraw
 
-from .cameras import Cameras
+from .cameras import Cameras, camera_azimuth, camera_elevation
 from .conventions import get_convention
 from .state import StageRecord, State
 
 LABEL_H = 22
 
 
-def camera_angles(cameras: Cameras) -> tuple[float, float]:
-    """(elevation, azimuth) in degrees of the first camera's centre seen from the origin
-    (azimuth: ``fancy123.cameras.camera_position``'s, atan2(x, z))."""
-    eye = cameras.centers[0].double().cpu()
-    return (float(torch.rad2deg(torch.asin(eye[1] / eye.norm()))),
-            float(torch.rad2deg(torch.atan2(eye[0], eye[2]))))
-
-
 def turntable_cameras(state: State, frames: int, res: int) -> Cameras:
     """``frames`` cameras (``res`` px) evenly around the vertical axis at the input's elevation,
     the first at the input view."""
     conv = get_convention(state.convention)
-    el, az = camera_angles(state.input_camera) if state.input_camera is not None else (0.0, 0.0)
+    cam = state.input_camera
+    el, az = (camera_elevation(cam), camera_azimuth(cam)) if cam is not None else (0.0, 0.0)
     azimuths = az + 360.0 * np.arange(frames) / frames
     optics = dict(fov_y_deg=conv.input_fov_y_deg) if conv.input_fov_y_deg else dict(ortho_extent=conv.ortho_extent)
     return Cameras.from_orbit(np.full(frames, el), azimuths, conv.input_distance, res, device=state.device, **optics)

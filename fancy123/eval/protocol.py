@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ..cameras import Cameras
+from ..cameras import Cameras, camera_azimuth, camera_elevation  # noqa: F401 (the runner's and scripts' names)
 from ..conventions import get_convention
 from ..state import Mesh
 
@@ -28,18 +28,6 @@ def protocol_cameras(convention: str, res: int, elevations=(0.0, 15.0, 30.0), nu
     if conv.input_fov_y_deg is None:
         return Cameras.from_orbit(el, az, conv.input_distance, res, ortho_extent=conv.ortho_extent, device=device)
     return Cameras.from_orbit(el, az, conv.input_distance, res, fov_y_deg=conv.input_fov_y_deg, device=device)
-
-
-def camera_azimuth(cameras: Cameras) -> float:
-    """Azimuth (degrees, ``fancy123.cameras.camera_position``'s: atan2(x, z)) of the first camera."""
-    eye = cameras.centers[0].double()
-    return float(torch.rad2deg(torch.atan2(eye[0], eye[2])))
-
-
-def camera_elevation(cameras: Cameras) -> float:
-    """Elevation (degrees) of the first camera's centre seen from the origin."""
-    eye = cameras.centers[0].double()
-    return float(torch.rad2deg(torch.asin(eye[1] / eye.norm())))
 
 
 def render_views(mesh: Mesh, cameras: Cameras, renderer=None, chunk: int = 8) -> torch.Tensor:

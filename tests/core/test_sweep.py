@@ -4,6 +4,7 @@ Hydra's callback."""
 import logging
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -79,6 +80,8 @@ def test_what_cannot_be_compared_is_said_and_never_fails_the_sweep(tmp_path, swe
     config = OmegaConf.create({"hydra": {"sweep": {"dir": str(sweep)}}})
     SweepComparison().on_multirun_end(config)
     assert Image.open(sweep / "comparison.png").size[0] == 3 * RES
+    # a later sweep into the same folder compares its own jobs only
+    assert job_dirs(sweep, since=time.time() + 60) == [] and len(job_dirs(sweep, since=0)) == 2
 
 
 @pytest.mark.slow

@@ -6,10 +6,10 @@ import torch
 from PIL import Image
 
 import fancy123
-from fancy123.cameras import Cameras
 from fancy123.conventions import get_convention
 from fancy123.render import render_rgba
-from fancy123.turntable import camera_angles, make_turntable, save_gif, turntable_cameras
+from fancy123.cameras import camera_azimuth, camera_elevation
+from fancy123.turntable import make_turntable, save_gif, turntable_cameras
 
 SMALL = {"backbone.remesh_faces": 2000, "backbone.view_res": 64, "input_res": 64, "progress": False}
 
@@ -24,11 +24,12 @@ def test_cameras_circle_the_vertical_axis_from_the_input_view(run):
     conv = get_convention(state.convention)
     state.input_camera = conv.input_cameras(20.0, -30.0, res=64)
     cams = turntable_cameras(state, 6, 32)
-    angles = [camera_angles(cams[i:i + 1]) for i in range(6)]
+    angles = [(camera_elevation(cams[i:i + 1]), camera_azimuth(cams[i:i + 1])) for i in range(6)]
     assert [round(e, 3) for e, _ in angles] == [20.0] * 6
     assert [round((a + 30 + 179) % 360 - 179, 3) for _, a in angles] == [0.0, 60.0, 120.0, 180.0, -120.0, -60.0]
     state.input_camera = None
-    assert camera_angles(turntable_cameras(state, 3, 32)[0:1]) == pytest.approx((0.0, 0.0), abs=1e-4)
+    first = turntable_cameras(state, 3, 32)[0:1]
+    assert (camera_elevation(first), camera_azimuth(first)) == pytest.approx((0.0, 0.0), abs=1e-4)
 
 
 def test_frames_show_first_and_last_stage_side_by_side(run):
