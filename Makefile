@@ -22,7 +22,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(VENV)/bin/fancy123 hydra.run.dir=outputs/demo
-	@echo "demo: outputs/demo/mesh.glb and outputs/demo/report.png"
+	@echo "demo: outputs/demo/mesh.glb, outputs/demo/report.png and outputs/demo/turntable.gif"
 
 $(PLUGINS_STAMP): $(STAMP) $(PLUGIN_FILES)
 	$(PY) -m pip install -q $(foreach f,$(PLUGIN_FILES),-e $(dir $(f)))
