@@ -35,6 +35,11 @@ def report_cameras(state: State, res: int) -> tuple[Cameras, Cameras]:
     return cam, side
 
 
+def face_count(n: int) -> str:
+    """A face count for a label: ``600``, ``1.5k``, ``54k``."""
+    return str(n) if n < 1000 else f"{n / 1000:.1f}k" if n < 10_000 else f"{n // 1000}k"
+
+
 def _area(img: torch.Tensor, res: int) -> torch.Tensor:
     return torch.nn.functional.interpolate(img.permute(2, 0, 1)[None], size=(res, res), mode="area")[0].permute(1, 2, 0)
 
@@ -105,7 +110,7 @@ def make_report(state: State, records: list[StageRecord], res: int = 256, render
     blank = np.ones((res, res, 3), np.float32)
     columns = [("input image", [inp_full.numpy(), blank, inp_crop.numpy(), inp_full.numpy(), blank])]
     for rec in records:
-        columns.append((f"{rec.name} ({rec.mesh.num_faces // 1000}k f, {rec.seconds:.1f}s)",
+        columns.append((f"{rec.name} ({face_count(rec.mesh.num_faces)} f, {rec.seconds:.1f}s)",
                         _render_tiles(rec.mesh.to(state.device), cams, res, renderer, inp_full)))
     rows = list(ROWS)
     normal_row = _normal_row(state, records, res, renderer)
@@ -126,8 +131,10 @@ def make_report(state: State, records: list[StageRecord], res: int = 256, render
             canvas.paste(Image.fromarray((tile * 255 + 0.5).astype(np.uint8)), (c * res, top + r * res))
     for r, name in enumerate(rows):
         draw.text((4, top + r * res + 4), name, fill=(90, 90, 90))
+    est = state.artifacts.get("camera_estimate")
+    camera = "" if est is None else f"camera el {est.elevation:.0f} az {est.azimuth:.0f}, conf {est.confidence:.2f}"
     canvas.info[LAYOUT_KEY] = json.dumps({"res": res, "top": top, "columns": [c[0] for c in columns],
-                                          "rows": rows})
+                                          "rows": rows, "camera": camera})
     return canvas
 
 

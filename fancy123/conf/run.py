@@ -16,8 +16,9 @@ class OutputConfig:
     stages: bool = param(True, "write stages/NN_<stage>.glb after each stage")
     report: bool = param(True, "write report.png (input, then every stage from three views)")
     report_res: int = param(256, "render size of each report tile (pixels)", ge=16)
-    turntable: bool = param(True, "write turntable.gif (the backbone's mesh and the final one turning side by "
-                                  "side about the vertical axis, at the input's elevation)")
+    turntable: bool = param(True, "write turntable.gif: the backbone's mesh and the final one turning side by "
+                                  "side about the vertical axis, from the input view on (the found input camera; "
+                                  "without a camera search the convention's input view, elevation 0)")
     turntable_frames: int = param(24, "frames of turntable.gif per turn (tiles of report_res pixels)", ge=2, le=360)
     frame: str = param("project", "frame of mesh.glb: project (Y up, input view from +Z) or backbone (the "
                                   "backbone's own file frame and scale, State.backbone_frame; stages/ and the "

@@ -13,7 +13,7 @@ from PIL import Image
 
 import fancy123
 from fancy123.report import report_layout
-from fancy123.sweep import SweepComparison, job_dirs, make_comparison, swept_labels, write_comparison
+from fancy123.sweep import SweepComparison, _wrap, job_dirs, make_comparison, swept_labels, write_comparison
 
 SMALL = {"backbone.remesh_faces": 2000, "backbone.view_res": 64, "input_res": 64, "progress": False}
 RES = 160  # wide enough that the row names stay inside the input column
@@ -37,9 +37,12 @@ def sweep(tmp_path_factory):
 
 
 def test_labels_are_the_settings_that_differ():
-    assert swept_labels([["a=1", "b=2"], ["a=3", "b=2"]]) == ["a=1", "a=3"]
-    assert swept_labels([["a=1", "b=2"]]) == ["a=1 b=2"]
-    assert swept_labels([["a=1"], ["a=1"]]) == ["", ""]
+    assert swept_labels([["a=1", "b=2"], ["a=3", "b=2"]]) == [["a=1"], ["a=3"]]
+    assert swept_labels([["a=1", "b=2"]]) == [["a=1", "b=2"]]
+    assert swept_labels([["a=1"], ["a=1"]]) == [[], []]
+    # each setting on its own lines, its value never cut off
+    assert _wrap(["enhancers.appearance.grid=10"], 16) == ["enhancers.appear", "ance.grid=10"]
+    assert _wrap(["unproject (2k f, 0.5s)", "seed=5"], 16) == ["unproject (2k f,", "0.5s)", "seed=5"]
 
 
 def test_each_job_gives_its_final_column_under_its_swept_value(sweep):
@@ -84,6 +87,24 @@ def test_what_cannot_be_compared_is_said_and_never_fails_the_sweep(tmp_path, swe
     assert job_dirs(sweep, since=time.time() + 60) == [] and len(job_dirs(sweep, since=0)) == 2
 
 
+def test_a_comparison_not_ours_is_never_replaced_and_ours_goes_when_a_sweep_starts(tmp_path, sweep):
+    foreign = tmp_path / "comparison.png"
+    for name in ("0", "1"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "report.png").write_bytes((sweep / name / "report.png").read_bytes())
+    Image.new("RGB", (8, 8), "red").save(foreign)
+    before = foreign.read_bytes()
+    with pytest.raises(ValueError, match="not written by fancy123"):
+        write_comparison(tmp_path)
+    config = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}}})
+    SweepComparison().on_multirun_start(config)
+    assert foreign.read_bytes() == before  # the user's file stays
+    foreign.unlink()
+    assert write_comparison(tmp_path) == foreign
+    SweepComparison().on_multirun_start(config)  # ours, from the previous sweep: stale now
+    assert not foreign.exists()
+
+
 @pytest.mark.slow
 def test_a_multirun_writes_its_comparison(tmp_path):
     args = [f"{k}={str(v).lower()}" for k, v in SMALL.items()]
@@ -94,3 +115,20 @@ def test_a_multirun_writes_its_comparison(tmp_path):
     image = Image.open(tmp_path / "comparison.png")
     assert image.size[0] == 3 * RES
     assert "comparison of 2 jobs" in out.stdout + out.stderr
+    # the same folder again, without reports: the old comparison goes, and the log says why
+    again = subprocess.run([sys.executable, "-m", "fancy123.cli", "-m", f"hydra.sweep.dir={tmp_path}", "seed=1,2",
+                            "enhancers=[]", "output.report=false", "output.turntable=false", *args],
+                           capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert not (tmp_path / "comparison.png").exists() and "no job of the sweep wrote a report.png" in again.stdout + again.stderr
+
+
+@pytest.mark.slow
+def test_a_sweep_stopped_by_a_failing_job_compares_the_jobs_before_it(tmp_path):
+    args = [f"{k}={str(v).lower()}" for k, v in SMALL.items()]
+    out = subprocess.run([sys.executable, "-m", "fancy123.cli", "-m", f"hydra.sweep.dir={tmp_path}",
+                          "enhancers=[appearance]", "enhancers.appearance.iterations=2",
+                          "enhancers.appearance.lr=0.01,3e37", f"output.report_res={RES}", "output.turntable=false",
+                          *args], capture_output=True, text=True, timeout=600)
+    assert out.returncode != 0 and (tmp_path / "0" / "report.png").exists()
+    assert Image.open(tmp_path / "comparison.png").size[0] == 2 * RES  # the input and job 0
