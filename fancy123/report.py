@@ -25,11 +25,18 @@ LAYOUT_KEY = "fancy123-report"  # PNG text chunk: the tiles' layout, for the swe
 ROWS = ("input view", "side view (el 20, az 150)", "zoom (centre, 2x)", "overlay with input", "difference x3")
 
 
+def input_view(state: State, res: int) -> Cameras:
+    """The input camera rendering at ``res``: the found one, else the convention's input view at
+    elevation 0 and azimuth 0."""
+    if state.input_camera is not None:
+        return state.input_camera.with_resolution(res)
+    return get_convention(state.convention).input_cameras(0.0, 0.0, res=res, device=state.device)
+
+
 def report_cameras(state: State, res: int) -> tuple[Cameras, Cameras]:
     """(input view at 2x ``res`` for the full view and the zoomed crop, one side view at ``res``)."""
     conv = get_convention(state.convention)
-    cam = state.input_camera.with_resolution(2 * res) if state.input_camera is not None else \
-        conv.input_cameras(0.0, 0.0, res=2 * res, device=state.device)
+    cam = input_view(state, 2 * res)
     side = Cameras.from_orbit([20.0], [150.0], conv.input_distance, res, fov_y_deg=conv.input_fov_y_deg,
                               ortho_extent=None if conv.input_fov_y_deg else conv.ortho_extent, device=state.device)
     return cam, side
@@ -150,7 +157,7 @@ def save_report(image: Image.Image, path) -> None:
 def report_layout(image: Image.Image) -> dict | None:
     """The layout a saved report carries (``res``, ``top``, ``columns``, ``rows``), or None for a
     PNG without one (another program's, or a report written before layouts were stored)."""
-    text = getattr(image, "text", {}).get(LAYOUT_KEY) or image.info.get(LAYOUT_KEY)
+    text = image.info.get(LAYOUT_KEY)  # a PNG's text chunks load into info
     if not text:
         return None
     try:

@@ -130,7 +130,7 @@ def _ours(path: Path) -> bool:
     """Whether ``path`` is a comparison this module wrote (its marker chunk)."""
     try:
         with Image.open(path) as im:
-            return MARKER in getattr(im, "text", {})
+            return MARKER in im.info
     except OSError:
         return False
 

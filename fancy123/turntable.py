@@ -17,8 +17,7 @@ import torch
 from PIL import Image, ImageDraw
 
 from .cameras import Cameras
-from .conventions import get_convention
-from .report import face_count
+from .report import face_count, input_view
 from .state import StageRecord, State
 
 LABEL_LINE = 12  # pixels per label line
@@ -27,10 +26,7 @@ LABEL_LINE = 12  # pixels per label line
 def turntable_cameras(state: State, frames: int, res: int) -> Cameras:
     """``frames`` cameras (``res`` px): the input camera (see the module docstring) turned by
     ``360 k / frames`` degrees about the world's vertical axis, k = 0 .. frames - 1."""
-    cam = state.input_camera
-    if cam is None:
-        cam = get_convention(state.convention).input_cameras(0.0, 0.0, res=res, device=state.device)
-    cam = cam[0:1].with_resolution(res)
+    cam = input_view(state, res)[0:1]
     t = torch.tensor([2 * math.pi * k / frames for k in range(frames)], dtype=cam.world_to_cam.dtype,
                      device=cam.device)
     turn = torch.zeros(frames, 4, 4, dtype=t.dtype, device=t.device)  # world turned by -t: the camera by +t
