@@ -45,7 +45,8 @@ from fancy123.components import StageContext
 from fancy123.conventions import Convention, convention_names, framed_radius, get_convention
 from fancy123.enhancers.camera_search.config import CameraSearchConfig
 from fancy123.enhancers.camera_search.search import (WHITE, make_cameras, render_floor, search_camera, search_metric,
-                                                     search_mode, search_proxy, target_images)
+                                                     search_mode, search_proxy, target_images,
+                                                     term_confidence)
 from fancy123.eval.protocol import camera_azimuth, camera_elevation
 from fancy123.render import default_renderer, render_rgba
 from fancy123.testing import registered_conventions
@@ -266,7 +267,9 @@ def run(args, root: Path, ctx: StageContext, conv, extra: dict, backbone: dict) 
                        "mv_colors": base.mv_colors, "epipolar_weight": base.epipolar_weight,
                        "outline_term": est.outline_term, "epipolar_floor": base.epipolar_floor,
                        "render_floor": render_floor(base, search_mode(base, conv)),
+                       "term_confidence": term_confidence(base, search_mode(base, conv)),
                        "outline_px": None if est.outline_px is None else round(est.outline_px, 2),
+                       "term_weights": None if est.term_weights is None else [round(w, 3) for w in est.term_weights],
                        "faces": res.state.mesh.num_faces, "runner_up": est.runner_up, "notes": est.notes}
                 if backbone:
                     row["backbone"] = backbone

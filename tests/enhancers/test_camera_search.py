@@ -240,9 +240,10 @@ def test_absolute_azimuth_search_scores_the_views_coherence(example_object):
         est = search_camera(res.state.mesh, res.state.input_image, ABSOLUTE, cfg, views=res.state.views)
     assert est.outline_term == "coherence" and est.outline_px is not None and est.outline_px < 10
     assert abs(est.elevation - _true_elevation(res)) <= 3.0 and abs(est.azimuth - (-30.0)) <= 3.0
+    assert sum(est.term_weights) == pytest.approx(2.0) and est.term_weights != (1.0, 1.0)  # weighted here
     elev = search_camera(res.state.mesh, res.state.input_image, ABSOLUTE,
                          CameraSearchConfig(mode="elevation", mv_fit_steps=0, mv_colors=False), views=res.state.views)
-    assert elev.outline_term == "tangency"
+    assert elev.outline_term == "tangency" and elev.term_weights == (1.0, 1.0)  # fixed in elevation mode
     full = search_camera(res.state.mesh, res.state.input_image, ABSOLUTE,
                          CameraSearchConfig(mode="full", fov_steps=1, azimuth_step=45, elevation_step=30, mv_fit_steps=0,
                                             mv_colors=False), views=res.state.views)
@@ -271,3 +272,48 @@ def test_render_floor_defaults_to_the_mode_it_was_measured_in():
     assert search_mode(auto, ABSOLUTE) == "elevation_azimuth" and render_floor(auto, "elevation_azimuth") == 1.0
     assert render_floor(auto, "full") == 0.0
     assert render_floor(CameraSearchConfig(render_floor=0.5), "elevation") == 0.5
+
+
+def test_term_weights_favour_the_term_that_alone_tells_its_basins_apart():
+    """A term whose coarse grid has one clear basin weighs more than one with two alike basins; the
+    weights sum to 2, and k = 0 or equal confidences leave the fixed (1, 1)."""
+    from fancy123.enhancers.camera_search.search import _best_basin, term_weights
+
+    ee, aa = np.meshgrid(np.array([-10.0, 0.0, 10.0]), np.arange(0.0, 360.0, 45.0), indexing="ij")
+    two_alike = np.zeros(ee.shape)
+    two_alike[1, 2], two_alike[1, 6] = -1.0, -0.98  # e.g. a round object's outline: two turns alike
+    one_clear = np.zeros(ee.shape)
+    one_clear[1, 6] = -1.0  # its second basin is the flat rest: confidence 1 - exp(-1)
+    c = _best_basin(one_clear, ee, aa, True)[4]
+    assert c == pytest.approx(1 - np.exp(-1.0)) and _best_basin(two_alike, ee, aa, True)[4] < 0.03
+    w_render, w_outline = term_weights(two_alike, one_clear, ee, aa, True, k=1.0)
+    assert w_render + w_outline == pytest.approx(2.0) and w_outline > 1.2 > 1 > 0.8 > w_render
+    assert term_weights(two_alike, one_clear, ee, aa, True, k=0.0) == (1.0, 1.0)
+    assert term_weights(one_clear, one_clear, ee, aa, True, k=1.0) == pytest.approx((1.0, 1.0))
+    # elevation-only grids (one azimuth column) work the same way
+    col = np.array([[0.0], [-1.0], [0.0]])
+    assert term_weights(col, col, ee[:, :1], aa[:, :1], False, k=1.0) == pytest.approx((1.0, 1.0))
+
+
+def test_term_weights_let_a_confident_outline_outvote_an_unsure_render():
+    """The flat spatula's numbers at the true and a camera 10 degrees off: the floored render
+    distance prefers the wrong camera by a little; with the weights of its coarse grid (the
+    render's basins alike, the outline's clear) the outline term, which prefers the truth, decides."""
+    from fancy123.enhancers.camera_search.search import CandidateScores
+
+    loss, outline = np.array([0.44, 0.51]), np.array([2.3e-4, 2.1e-4])
+    scores = CandidateScores(None, object(), weight=1.0, floor=9.7e-5)
+    scores.render_floor = 0.41
+    assert np.argmin(scores.combine(loss, outline)) == 0
+    scores.term_weights = (0.794, 1.206)
+    assert np.argmin(scores.combine(loss, outline)) == 1
+    assert np.allclose(scores.combine(loss, None), 0.794 * np.log(loss + 0.41))  # no outline: one term, same argmin
+
+
+def test_term_confidence_defaults_to_the_mode_it_was_measured_in():
+    from fancy123.enhancers.camera_search.search import term_confidence
+
+    auto = CameraSearchConfig()
+    assert term_confidence(auto, "elevation_azimuth") == 1.0
+    assert term_confidence(auto, "elevation") == 0.0 and term_confidence(auto, "full") == 0.0
+    assert term_confidence(CameraSearchConfig(term_confidence=0.5), "elevation") == 0.5

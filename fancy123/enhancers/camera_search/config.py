@@ -76,6 +76,13 @@ class CameraSearchConfig:
                                              "null: 1 in elevation_azimuth mode, where it was measured, 0 (none) in the "
                                              "other modes, whose accuracy was measured without it; a number: that "
                                              "multiple in every mode", ge=0)
+    term_confidence: float | None = param(None, "weight each of the score's two terms by 1 + this multiple of its own "
+                                                "confidence on the coarse grid (1 - its best / second-best basin, "
+                                                "alone), the weights scaled to sum to 2: the term that alone tells "
+                                                "its basins apart counts more (a thin object's outline, a round "
+                                                "one's print); null: 1 in elevation_azimuth mode, where it was "
+                                                "measured, 0 (fixed weights) in the other modes; a number: that "
+                                                "multiple in every mode", ge=0)
     ambiguity: float = param(0.1, "warn (and lower the confidence) when the second-best basin's distance "
                                   "is within this fraction of the best's", ge=0, le=1)
     chunk: int = param(16, "candidate renders per batch (memory bound)", ge=1)

@@ -51,6 +51,8 @@ class CameraEstimate:
             camera (input-image pixels, each error capped at ``tangency.TRUNCATE``; ``outline_term``
             says which error: ``tangency`` or ``coherence``), None when it took no part
             (``epipolar_weight`` 0, no views).
+        term_weights: (render, outline) weights of the score's two terms (:func:`term_weights`),
+            None without an outline term.
     """
 
     elevation: float
@@ -68,6 +70,7 @@ class CameraEstimate:
     metric: str = ""
     outline_px: float | None = None
     outline_term: str = ""
+    term_weights: tuple[float, float] | None = None
 
     def cameras(self, conv: Convention, res: int | tuple[int, int], device=None) -> Cameras:
         """The camera as a one-camera batch rendering at ``res``."""
@@ -197,18 +200,29 @@ class CandidateScores:
     epipolar tangency of :mod:`.tangency` or the coherence of :mod:`.coherence`) sees the
     outlines' geometry with no mesh, so a mesh whose shape is off does not pull it. ``floor`` is
     the error that the views' own misalignment makes at the true camera (half their error against
-    each other): below it, a lower error is luck, and the render distance decides. Counts the
-    cameras scored in ``evaluated``."""
+    each other): below it, a lower error is luck, and the render distance decides.
+    ``term_weights`` (render, outline) multiply the two logs; :func:`term_weights` sets them from
+    the coarse grid, (1, 1) until then. Counts the cameras scored in ``evaluated``."""
 
     def __init__(self, scorer: ViewScorer, outline, weight: float, floor: float = 0.0):
         self.scorer, self.outline, self.weight, self.floor = scorer, outline, weight, floor
         self.render_floor = 0.0  # set from the coarse grid (search_camera)
+        self.term_weights = (1.0, 1.0)  # likewise
         self.evaluated = 0
+
+    def render_log(self, loss: np.ndarray) -> np.ndarray:
+        """log(render distance + floor), (N,) float64."""
+        return _log(loss + self.render_floor)
+
+    def outline_log(self, tan: np.ndarray) -> np.ndarray:
+        """log(outline error + floor), (N,) float64."""
+        return _log(tan + self.floor)
 
     def combine(self, loss: np.ndarray, tan: np.ndarray | None) -> np.ndarray:
         """The score of render distances and outline errors (or None), each (N,) float64."""
-        score = _log(loss + self.render_floor)
-        return score if tan is None else score + self.weight * _log(tan + self.floor)
+        w_render, w_outline = self.term_weights
+        score = w_render * self.render_log(loss)
+        return score if tan is None else score + w_outline * self.weight * self.outline_log(tan)
 
     def __call__(self, elevation: np.ndarray, azimuth: np.ndarray, scale: float, fov
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
@@ -315,6 +329,32 @@ def render_floor(cfg: CameraSearchConfig, mode: str) -> float:
     return 1.0 if mode == "elevation_azimuth" else 0.0
 
 
+def term_confidence(cfg: CameraSearchConfig, mode: str) -> float:
+    """The multiple of each term's own confidence in its weight in ``mode``: ``cfg.term_confidence``,
+    or where that is None 1 in elevation_azimuth mode and 0 (fixed weights) elsewhere (measured in
+    the LGM layout only, docs/fidelity.md)."""
+    if cfg.term_confidence is not None:
+        return float(cfg.term_confidence)
+    return 1.0 if mode == "elevation_azimuth" else 0.0
+
+
+def term_weights(render_logs: np.ndarray, outline_logs: np.ndarray, ee: np.ndarray, aa: np.ndarray,
+                 search_az: bool, k: float) -> tuple[float, float]:
+    """Weights (render, outline) of the score's two terms from their coarse grids alone.
+
+    ``render_logs``, ``outline_logs``: (elevations, azimuths) float64 logs of each term on the
+    coarse grid (``ee``, ``aa`` its angles). Each weight is ``1 + k * c`` with ``c`` that term's
+    own basin confidence (:func:`_best_basin`), the pair scaled to sum to 2: a term that alone
+    tells its best basin from its second counts more than one whose basins are alike (a round
+    object's outline, a plain object's colours); equal confidences, or k = 0, give (1, 1)."""
+    if k <= 0:
+        return 1.0, 1.0
+    c_render = _best_basin(render_logs, ee, aa, search_az)[4]
+    c_outline = _best_basin(outline_logs, ee, aa, search_az)[4]
+    a, b = 1 + k * c_render, 1 + k * c_outline
+    return 2 * a / (a + b), 2 * b / (a + b)
+
+
 def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: CameraSearchConfig,
                   renderer=None, views: Views | None = None) -> CameraEstimate:
     """Find the input image's camera for ``mesh`` (in the backbone's frame).
@@ -353,6 +393,13 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     # coarse grid, per field of view; the render floor from all of it, then each grid's score
     coarse = [(fov, *candidates(ee.ravel(), aa.ravel(), 1.0, fov)[1:]) for fov in fovs]
     candidates.render_floor = render_floor(cfg, mode) * min(float(c[1].min()) for c in coarse)
+    if outline is not None:
+        # each term's profile over the searched fields of view: its best at each angle pair
+        shape = (len(coarse),) + ee.shape
+        render_logs = candidates.render_log(np.stack([c[1] for c in coarse])).reshape(shape).min(0)
+        outline_logs = candidates.outline_log(np.stack([c[3] for c in coarse])).reshape(shape).min(0)
+        candidates.term_weights = term_weights(render_logs, outline_logs, ee, aa, search_az,
+                                               term_confidence(cfg, mode))
     best = None
     for fov, loss, iou, tan in coarse:
         grid = candidates.combine(loss, tan).reshape(ee.shape)
@@ -400,6 +447,7 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     est.metric = scorer.metric
     est.outline_px = outline_px
     est.outline_term = term if outline is not None else ""
+    est.term_weights = candidates.term_weights if outline is not None else None
     if fit is not None:
         est.mv_fit = (fit.loss_start, fit.loss_best, fit.seconds)
     if runner is not None and confidence < cfg.ambiguity:
