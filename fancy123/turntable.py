@@ -39,7 +39,7 @@ def make_turntable(state: State, records: list[StageRecord], frames: int = 24, r
                    renderer=None) -> list[Image.Image]:
     """``frames`` RGB images, each the first and the last stage's meshes side by side (``res``
     px tiles under their labels) from one camera of :func:`turntable_cameras`."""
-    from .render import render_rgba
+    from .eval.protocol import render_views
 
     if not records:
         raise ValueError("make_turntable needs at least one stage")
@@ -51,12 +51,9 @@ def make_turntable(state: State, records: list[StageRecord], frames: int = 24, r
     top = LABEL_LINE * max(len(x) for x in lines) + 6
     cams = turntable_cameras(state, frames, res)
     tiles = []  # per mesh: (frames, res, res, 3) uint8
-    with torch.no_grad():
-        for rec in shown:
-            mesh = rec.mesh.to(state.device)
-            rgb = torch.cat([render_rgba(mesh, cams[i:i + 8], background=(1, 1, 1), renderer=renderer)[..., :3]
-                             for i in range(0, frames, 8)])
-            tiles.append((rgb.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy())
+    for rec in shown:
+        rgb = render_views(rec.mesh.to(state.device), cams, renderer)[..., :3]
+        tiles.append((rgb.clamp(0, 1) * 255 + 0.5).to(torch.uint8).cpu().numpy())
     images = []
     for f in range(frames):
         canvas = Image.new("RGB", (res * len(shown), top + res), "white")

@@ -415,7 +415,7 @@ def search_camera(mesh: Mesh, input_image: torch.Tensor, conv: Convention, cfg: 
     # views at two elevations: yes; LGM's four at one elevation leave it ambiguous in azimuth)
     basin_grid = grid
     if grid_tan is not None and term == "tangency" and \
-            _best_basin(_log(grid_tan + floor), ee, aa, search_az)[4] < cfg.epipolar_basins:
+            _best_basin(candidates.outline_log(grid_tan), ee, aa, search_az)[4] < cfg.epipolar_basins:
         basin_grid = candidates.combine(grid_loss, None)
     el0, az0, best_score, runner, confidence = _best_basin(basin_grid, ee, aa, search_az)
 
